@@ -1,0 +1,5 @@
+# @package _global_
+# one batch of train/val/test, no checkpoints or loggers written by Lightning
+trainer:
+  fast_dev_run: true
+logger: null

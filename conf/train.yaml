@@ -1,0 +1,23 @@
+# Training entry point: python train.py model=infiller|traj_pred data=synthetic|bvh|amass ...
+defaults:
+  - _self_
+  - paths: default
+  - body: skeleton
+  - data: synthetic
+  - model: infiller
+  - trainer: cpu
+  - logger: wandb
+  - callbacks: default
+  - hydra: default
+  - experiment: null
+  - debug: null
+
+task_name: train
+tags: []
+seed: 42
+train: true
+test: true
+# resume a training from a Lightning checkpoint (continues from its global step)
+ckpt_path: null
+# also copy the best checkpoint here when training ends (null: keep it only in the run folder)
+export_ckpt: null

@@ -1,0 +1,159 @@
+"""Training entry point: ``python train.py model=infiller|traj_pred [data=...] [experiment=...]``.
+
+Builds the data module, the LightningModule, loggers and callbacks from the composed config, fits, tests,
+and returns the monitored metric (for sweepers). The resolved config is saved in the run folder.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from .config import config_dir, register_configs
+from .utils.errors import UserError, report_user_errors
+from .utils.io import write_json_atomic, write_text_atomic
+
+log = logging.getLogger(__name__)
+
+register_configs()
+
+
+def instantiate_list(cfg: DictConfig | None) -> list[Any]:
+    """Instantiate every ``_target_`` entry of a mapping (callbacks, loggers)."""
+    out: list[Any] = []
+    if not cfg:
+        return out
+    for _, node in cfg.items():
+        if isinstance(node, DictConfig) and "_target_" in node:
+            out.append(hydra.utils.instantiate(node))
+    return out
+
+
+def save_resolved_config(cfg: DictConfig, output_dir: str | Path) -> Path:
+    path = Path(output_dir) / "config.yaml"
+    write_text_atomic(path, OmegaConf.to_yaml(cfg, resolve=True))
+    return path
+
+
+def is_multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def train(cfg: DictConfig) -> dict[str, float]:
+    """Fit (and test) from a composed config; returns the logged metrics as floats."""
+    import lightning as L
+    import torch
+
+    L.seed_everything(cfg.seed, workers=True)
+    torch.set_float32_matmul_precision("high")
+    out_dir = Path(cfg.paths.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_resolved_config(cfg, out_dir)
+
+    datamodule = hydra.utils.instantiate(cfg.data, _recursive_=False)
+    model = hydra.utils.instantiate(cfg.model, _recursive_=False)
+    loggers = instantiate_list(cfg.get("logger"))
+    callbacks = instantiate_list(cfg.get("callbacks"))
+    trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
+
+    metrics: dict[str, float] = {}
+    try:
+        if cfg.train:
+            ckpt = cfg.get("ckpt_path")
+            if ckpt and not Path(ckpt).is_file():
+                raise UserError(f"{ckpt} not found: set ckpt_path=... to a Lightning checkpoint (e.g. a run's last.ckpt)")
+            trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt)
+            metrics.update(_floats(trainer.callback_metrics))
+        if cfg.test and not trainer.fast_dev_run:
+            best = _best_checkpoint(trainer)
+            trainer.test(model=model, datamodule=datamodule, ckpt_path=best if best else None, weights_only=False)
+            metrics.update(_floats(trainer.callback_metrics))
+        best = _best_checkpoint(trainer)
+        if best and cfg.get("export_ckpt"):
+            dst = Path(cfg.export_ckpt)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            tmp = dst.with_suffix(".tmp")
+            shutil.copyfile(best, tmp)
+            tmp.replace(dst)
+            log.info("exported %s -> %s", best, dst)
+        summary = {"metrics": metrics, "best_ckpt": best, "output_dir": str(out_dir),
+                   "overrides": _overrides()}
+        write_json_atomic(out_dir / "metrics.json", summary)
+    finally:
+        for lg in loggers:
+            _close_logger(lg)
+    return metrics
+
+
+def _overrides() -> list[str]:
+    from hydra.core.hydra_config import HydraConfig
+
+    return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+
+
+def _best_checkpoint(trainer: Any) -> str | None:
+    cb = getattr(trainer, "checkpoint_callback", None)
+    if cb is None:
+        return None
+    for path in (getattr(cb, "best_model_path", ""), getattr(cb, "last_model_path", "")):
+        if path and Path(path).is_file():
+            return path
+    return None
+
+
+def _floats(d: Any) -> dict[str, float]:
+    out = {}
+    for k, v in dict(d).items():
+        try:
+            out[k] = float(v)
+        except (TypeError, ValueError):
+            continue
+    return out
+
+
+def _close_logger(lg: Any) -> None:
+    try:
+        lg.finalize("success")
+    except Exception:  # noqa: BLE001 - closing must never mask the real error
+        pass
+    if type(lg).__name__ == "WandbLogger":
+        try:
+            import wandb
+
+            if wandb.run is not None:
+                wandb.finish(quiet=True)
+        except Exception:  # noqa: BLE001
+            pass
+
+
+@report_user_errors
+def run(cfg: DictConfig) -> float | None:
+    try:
+        metrics = train(cfg)
+    except UserError:
+        raise
+    except Exception:
+        if is_multirun():
+            # one failed run must not stop the sweep: log it and hand the sweeper a NaN
+            log.exception("run failed; the sweep goes on")
+            return math.nan
+        raise
+    monitor = cfg.model.get("monitor")
+    return metrics.get(monitor) if monitor else None
+
+
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    return run(cfg)
+
+
+if __name__ == "__main__":
+    main()
