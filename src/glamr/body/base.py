@@ -115,6 +115,9 @@ class BodyModel(nn.Module):
         batch = pose_R.shape[:-3]
         if global_orient is None:
             root_R = torch.eye(3, dtype=pose_R.dtype, device=pose_R.device).expand(*batch, 3, 3)
+        elif tuple(global_orient.shape[:-1]) == tuple(batch) and global_orient.shape[-1] in (3, 6):
+            # same leading dims as the body pose: (..., 3) axis-angle or (..., 6) 6D, never a matrix
+            root_R = as_rotmat(global_orient[..., None, :], 1, "global_orient")[..., 0, :, :]
         else:
             root_R = as_rotmat(global_orient, None, "global_orient")
         batch = torch.broadcast_shapes(batch, root_R.shape[:-2])
