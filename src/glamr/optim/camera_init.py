@@ -1,0 +1,85 @@
+"""Camera initialisation (supplementary Eq. 1) and placing every person's predicted trajectory in one world.
+
+A person's pose is the 4x4 ``P = [R_root | pelvis]`` (SMPL rotates the body about the pelvis). With the
+predicted world pose ``P_global`` and the estimator's camera-frame pose ``P_cam`` of the same frame, a
+camera-to-world transform satisfies ``P_global = C P_cam``; Eq. 1 averages ``P_global P_cam^-1`` over the
+visible people of a frame and projects it onto a rigid transform (Omega). Frames with nobody visible take
+the camera of the most recent frame that had someone (frames before the first such frame, the first one).
+
+Every person's trajectory predictor works in its own world (its first frame at the origin). Before Eq. 1
+the people are placed in the frame of a reference person (the most visible one) by the yaw rotation and
+ground-plane translation that best agree with the reference's implied cameras on frames they share (or the
+nearest frames where the reference is visible).
+"""
+from __future__ import annotations
+
+import torch
+
+from ..geometry import compose, invert, make_transform, omega, rot_z
+
+__all__ = ["pose_matrix", "implied_cameras", "fill_camera_gaps", "init_cameras", "placement_to_reference"]
+
+
+def pose_matrix(R: torch.Tensor, pelvis: torch.Tensor) -> torch.Tensor:
+    """``(..., 4, 4)`` person pose from root orientation ``(..., 3, 3)`` and pelvis position ``(..., 3)``."""
+    return make_transform(R, pelvis)
+
+
+def implied_cameras(P_global: torch.Tensor, P_cam: torch.Tensor) -> torch.Tensor:
+    """Per person and frame the camera-to-world transform ``P_global P_cam^-1`` ``(..., 4, 4)``."""
+    return compose(P_global, invert(P_cam))
+
+
+def fill_camera_gaps(C: torch.Tensor, has: torch.Tensor) -> torch.Tensor:
+    """Frames without a camera (``has`` false) copy the most recent frame that had one.
+
+    ``C`` ``(F, 4, 4)``, ``has`` ``(F,)``. Leading frames before the first valid one copy the first valid.
+    If no frame is valid, the identity is returned everywhere.
+    """
+    F = C.shape[0]
+    idx = torch.arange(F, device=C.device)
+    if not bool(has.any()):
+        return torch.eye(4, dtype=C.dtype, device=C.device).expand(F, 4, 4).clone()
+    last = torch.where(has, idx, torch.full_like(idx, -1))
+    last = torch.cummax(last, dim=0).values
+    first = int(idx[has][0])
+    last = torch.where(last < 0, torch.full_like(last, first), last)
+    return C[last]
+
+
+def init_cameras(C_implied: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
+    """Eq. 1: ``C_t = Omega(mean over visible people of C_implied)``, gaps filled. ``C_implied`` ``(P, F, 4, 4)``."""
+    w = vis.to(C_implied.dtype)  # (P, F)
+    n = w.sum(0)
+    avg = (C_implied * w[..., None, None]).sum(0) / n.clamp(min=1.0)[:, None, None]
+    C = omega(torch.where((n > 0)[:, None, None], avg, torch.eye(4, dtype=avg.dtype, device=avg.device)))
+    return fill_camera_gaps(C, n > 0)
+
+
+def placement_to_reference(
+    C_person: torch.Tensor, vis_person: torch.Tensor, C_ref: torch.Tensor, vis_ref: torch.Tensor
+) -> torch.Tensor:
+    """Yaw + ground-plane transform ``A`` ``(4, 4)`` that maps a person's world into the reference's world.
+
+    ``C_person``/``C_ref`` ``(F, 4, 4)`` implied cameras, with visibility ``(F,)``. For each frame where the
+    person is visible, the reference camera of the nearest frame where the reference is visible is used;
+    ``A`` is the z-rotation and xy translation closest to the average of ``C_ref C_person^-1``.
+    """
+    F = C_person.shape[0]
+    dtype, device = C_person.dtype, C_person.device
+    if not bool(vis_person.any()) or not bool(vis_ref.any()):
+        return torch.eye(4, dtype=dtype, device=device)
+    idx = torch.arange(F, device=device)
+    ref_idx = idx[vis_ref]
+    nearest = ref_idx[(idx[:, None] - ref_idx[None, :]).abs().argmin(dim=1)]  # (F,)
+    M = compose(C_ref[nearest], invert(C_person))[vis_person]  # (n, 4, 4)
+    # closest yaw to the mean rotation: maximise trace(Rz^T Rbar) over the z rotation
+    Rbar = M[:, :3, :3].mean(0)
+    yaw = torch.atan2(Rbar[1, 0] - Rbar[0, 1], Rbar[0, 0] + Rbar[1, 1])
+    Rz = rot_z(yaw)
+    # translation: A x = Rz x + t must carry the person-world camera centres onto the reference's
+    cam_pos = C_person[vis_person][:, :3, 3]
+    target = C_ref[nearest][vis_person][:, :3, 3]
+    t = (target - cam_pos @ Rz.T).mean(0)
+    t = torch.cat([t[:2], t.new_zeros(1)])
+    return make_transform(Rz, t)

@@ -1,0 +1,129 @@
+"""Loss terms of the global optimization (SPEC section 5), each a small function of named tensors.
+
+Shapes: P people, F frames, J = 24 joints. Masks are bool; every term is a mean over its valid entries
+(0 when there are none), so weights keep their meaning whatever the number of people and frames.
+"""
+from __future__ import annotations
+
+import torch
+
+from ..geometry import matrix_to_rot6d, project
+
+__all__ = [
+    "masked_mean",
+    "geman_mcclure",
+    "reprojection_loss",
+    "camera_frame_loss",
+    "trajectory_regularizer",
+    "camera_smoothness",
+    "penetration_loss",
+    "PSI_WEIGHTS_PAPER",
+]
+
+#: w_psi of the paper for (dx, dy, z, dphi, eta) — eta's weight applies to each of its 6 numbers.
+PSI_WEIGHTS_PAPER = (3.0, 10.0, 10000.0, 5.0, 10000.0)
+
+
+def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``x`` over entries where ``mask`` (broadcast to ``x``) is true; 0 if none."""
+    m = mask.to(x.dtype).expand_as(x)
+    return (x * m).sum() / m.sum().clamp(min=1.0)
+
+
+def geman_mcclure(sq: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Robust penalty of squared residuals: ``sigma^2 * e^2 / (sigma^2 + e^2)`` (quadratic near 0, bounded)."""
+    s2 = sigma * sigma
+    return s2 * sq / (s2 + sq)
+
+
+def reprojection_loss(
+    w_joints: torch.Tensor,
+    T_w2c: torch.Tensor,
+    K: torch.Tensor,
+    kp2d: torch.Tensor,
+    vis: torch.Tensor,
+    sigma: float = 100.0,
+) -> torch.Tensor:
+    """L2D: confidence-weighted robust reprojection error (pixels^2) on visible frames.
+
+    Args:
+        w_joints: world joints ``(P, F, J, 3)``; T_w2c: ``(F, 4, 4)``; K: ``(3, 3)``;
+        kp2d: ``(P, F, J, 3)`` pixels + confidence; vis: ``(P, F)``.
+    """
+    R, t = T_w2c[:, :3, :3], T_w2c[:, :3, 3]
+    c_joints = torch.einsum("fij,pfkj->pfki", R, w_joints) + t[None, :, None, :]
+    uv = project(c_joints, K)
+    conf = torch.nan_to_num(kp2d[..., 2], nan=0.0).clamp(min=0.0)
+    target = torch.nan_to_num(kp2d[..., :2], nan=0.0)
+    sq = (uv - target).square().sum(-1)
+    in_front = c_joints[..., 2] > 1e-2
+    w = conf * (vis[..., None] & in_front).to(conf.dtype)
+    return (geman_mcclure(sq, sigma) * w).sum() / w.sum().clamp(min=1e-6)
+
+
+def camera_frame_loss(
+    w_pelvis: torch.Tensor,
+    w_R: torch.Tensor,
+    T_w2c: torch.Tensor,
+    est_c_pelvis: torch.Tensor,
+    est_c_R: torch.Tensor,
+    vis: torch.Tensor,
+    rot_weight: float = 1.0,
+) -> torch.Tensor:
+    """Ltraj: the global root mapped into the camera must match the estimator's camera-frame root.
+
+    ``w_pelvis`` ``(P, F, 3)``, ``w_R`` ``(P, F, 3, 3)``, estimates ``(P, F, 3)`` / ``(P, F, 3, 3)``.
+    Squared translation error (m^2) plus ``rot_weight`` times the squared 6D difference of orientations.
+    """
+    R, t = T_w2c[:, :3, :3], T_w2c[:, :3, 3]
+    c_pelvis = torch.einsum("fij,pfj->pfi", R, w_pelvis) + t[None]
+    c_R = R[None] @ w_R
+    e_t = (c_pelvis - torch.nan_to_num(est_c_pelvis)).square().sum(-1)
+    e_r = (matrix_to_rot6d(c_R) - matrix_to_rot6d(torch.nan_to_num(est_c_R))).square().sum(-1)
+    return masked_mean(e_t + rot_weight * e_r, vis)
+
+
+def trajectory_regularizer(
+    psi: torch.Tensor, psi_hat: torch.Tensor, exists: torch.Tensor, weights: tuple[float, ...] = PSI_WEIGHTS_PAPER
+) -> torch.Tensor:
+    """Lreg: ``sum_k w_k (psi - psi_hat)_k^2`` per frame, mean over existing frames. ``psi`` ``(P, F, 10)``."""
+    w = psi.new_tensor([weights[0], weights[1], weights[2], weights[3]] + [weights[4]] * 6)
+    d = psi - psi_hat
+    d = torch.cat([d[..., :3], torch.atan2(torch.sin(d[..., 3:4]), torch.cos(d[..., 3:4])), d[..., 4:]], dim=-1)
+    return masked_mean((d.square() * w).sum(-1), exists)
+
+
+def camera_smoothness(T_c2w: torch.Tensor, order: int = 1) -> torch.Tensor:
+    """Lcam: squared finite differences (order 1: velocity, 2: acceleration) of camera position and 6D rotation."""
+    x = torch.cat([T_c2w[:, :3, 3], matrix_to_rot6d(T_c2w[:, :3, :3])], dim=-1)
+    for _ in range(order):
+        if x.shape[0] < 2:
+            return x.new_zeros(())
+        x = x[1:] - x[:-1]
+    return x.square().sum(-1).mean()
+
+
+def penetration_loss(
+    w_joints: torch.Tensor, exists: torch.Tensor, radii: torch.Tensor, chunk: int = 512
+) -> torch.Tensor:
+    """Lpen: squared overlap of body volumes (spheres on joints and bone midpoints) between every pair.
+
+    ``w_joints`` ``(P, F, N, 3)`` sphere centres, ``radii`` ``(N,)`` metres, ``exists`` ``(P, F)``.
+    Returns 0 for fewer than two people. Mean over frames where both people of a pair exist.
+    """
+    P = w_joints.shape[0]
+    if P < 2:
+        return w_joints.new_zeros(())
+    ii, jj = torch.triu_indices(P, P, offset=1, device=w_joints.device)
+    a, b = w_joints[ii], w_joints[jj]  # (Q, F, N, 3)
+    both = exists[ii] & exists[jj]  # (Q, F)
+    rr = radii[:, None] + radii[None, :]
+    # cheap reject: pelvis distance over 2.5 m cannot overlap
+    near = (a[..., 0, :] - b[..., 0, :]).norm(dim=-1) < 2.5
+    mask = both & near
+    if not bool(mask.any()):
+        return w_joints.new_zeros(())
+    a, b = a[mask], b[mask]  # (M, N, 3)
+    d = torch.cdist(a, b)
+    over = torch.relu(rr - d).square().sum((-1, -2))
+    return over.sum() / both.sum().clamp(min=1)

@@ -1,0 +1,128 @@
+"""Each loss term of the global optimization alone, on hand-computed cases, and Eq. 1 camera init."""
+import math
+
+import pytest
+import torch
+
+from glamr import geometry as G
+from glamr.optim import (
+    camera_frame_loss,
+    camera_smoothness,
+    fill_camera_gaps,
+    implied_cameras,
+    init_cameras,
+    penetration_loss,
+    placement_to_reference,
+    pose_matrix,
+    reprojection_loss,
+    trajectory_regularizer,
+)
+from glamr.optim.losses import geman_mcclure
+
+
+def test_reprojection_zero_when_exact_and_known_offset():
+    K = G.intrinsics_from_image_size(640, 480, dtype=torch.float64)
+    T_w2c = torch.eye(4, dtype=torch.float64).expand(2, 4, 4)
+    joints = torch.tensor([0.1, -0.2, 3.0], dtype=torch.float64).expand(1, 2, 24, 3).clone()
+    uv = G.project(joints, K)
+    kp = torch.cat([uv, torch.ones(1, 2, 24, 1, dtype=torch.float64)], dim=-1)
+    vis = torch.ones(1, 2, dtype=torch.bool)
+    assert float(reprojection_loss(joints, T_w2c, K, kp, vis)) == pytest.approx(0.0, abs=1e-9)
+    kp_off = kp.clone()
+    kp_off[..., 0] += 3.0  # 3 px: GM(9) with sigma 100
+    expect = float(geman_mcclure(torch.tensor(9.0, dtype=torch.float64), 100.0))
+    assert float(reprojection_loss(joints, T_w2c, K, kp_off, vis)) == pytest.approx(expect, rel=1e-9)
+    # invisible frames, zero confidence and NaN keypoints do not count
+    kp_off[0, 1, :, 0] = float("nan")
+    kp_off[0, 1, :, 2] = 0.0
+    assert float(reprojection_loss(joints, T_w2c, K, kp_off, vis)) == pytest.approx(expect, rel=1e-9)
+    assert float(reprojection_loss(joints, T_w2c, K, kp_off, torch.zeros_like(vis))) == 0.0
+
+
+def test_camera_frame_loss_translation_and_rotation():
+    w_pelvis = torch.tensor([[[1.0, 2.0, 3.0]]], dtype=torch.float64)
+    R = torch.eye(3, dtype=torch.float64).expand(1, 1, 3, 3)
+    T = torch.eye(4, dtype=torch.float64).expand(1, 4, 4)
+    vis = torch.ones(1, 1, dtype=torch.bool)
+    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis, R, vis)) == 0.0
+    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis + torch.tensor([0.0, 0.3, 0.4]), R, vis)) == pytest.approx(0.25)
+    Rz = G.rot_z(torch.tensor(math.pi / 2, dtype=torch.float64)).expand(1, 1, 3, 3)
+    # 6D of identity vs rot_z(90): columns (1,0,0),(0,1,0) vs (0,1,0),(-1,0,0): squared diff 4
+    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis, Rz, vis)) == pytest.approx(4.0)
+
+
+def test_trajectory_regularizer_weights_and_circle():
+    psi_hat = torch.zeros(1, 2, 10, dtype=torch.float64)
+    psi = psi_hat.clone()
+    psi[0, 0, 2] = 0.1  # z: 10000 * 0.01 = 100
+    psi[0, 1, 3] = 2 * math.pi  # a full turn costs nothing on the circle
+    exists = torch.ones(1, 2, dtype=torch.bool)
+    assert float(trajectory_regularizer(psi, psi_hat, exists)) == pytest.approx(50.0)
+    psi[0, 1, 0] = 1.0  # dx weight 3
+    assert float(trajectory_regularizer(psi, psi_hat, exists)) == pytest.approx(51.5)
+
+
+def test_camera_smoothness_orders():
+    pos = torch.stack([torch.tensor([t * 0.1, 0.0, 0.0]) for t in range(5)]).double()
+    T = G.make_transform(torch.eye(3, dtype=torch.float64).expand(5, 3, 3), pos)
+    assert float(camera_smoothness(T, order=1)) == pytest.approx(0.01)
+    assert float(camera_smoothness(T, order=2)) == pytest.approx(0.0, abs=1e-15)
+
+
+def test_penetration_only_between_overlapping_people():
+    radii = torch.full((24,), 0.1, dtype=torch.float64)
+    a = torch.zeros(1, 3, 24, 3, dtype=torch.float64)
+    b = a.clone()
+    b[..., 0] += 0.15  # every sphere overlaps its twin by 0.05
+    exists = torch.ones(2, 3, dtype=torch.bool)
+    loss = penetration_loss(torch.cat([a, b]), exists, radii)
+    assert float(loss) == pytest.approx(24 * 24 * 0.05**2, rel=1e-6)
+    far = b.clone()
+    far[..., 0] += 5.0
+    assert float(penetration_loss(torch.cat([a, far]), exists, radii)) == 0.0
+    assert float(penetration_loss(a, exists[:1], radii)) == 0.0
+
+
+def test_eq1_recovers_camera_from_consistent_people():
+    g = torch.Generator().manual_seed(0)
+    F = 6
+    C_true = G.make_transform(G.aa_to_matrix(torch.randn(F, 3, generator=g, dtype=torch.float64) * 0.3),
+                              torch.randn(F, 3, generator=g, dtype=torch.float64))
+    P_cam = G.make_transform(G.aa_to_matrix(torch.randn(2, F, 3, generator=g, dtype=torch.float64)),
+                             torch.randn(2, F, 3, generator=g, dtype=torch.float64) + torch.tensor([0, 0, 5.0]))
+    P_global = G.compose(C_true, P_cam)
+    vis = torch.ones(2, F, dtype=torch.bool)
+    vis[1, 2] = False
+    vis[:, 4] = False  # nobody visible: copies frame 3
+    C = init_cameras(implied_cameras(P_global, P_cam), vis)
+    assert torch.allclose(C[[0, 1, 2, 3, 5]], C_true[[0, 1, 2, 3, 5]], atol=1e-9)
+    assert torch.allclose(C[4], C_true[3], atol=1e-9)
+    assert torch.allclose(pose_matrix(P_cam[..., :3, :3], P_cam[..., :3, 3]), P_cam)
+
+
+def test_fill_camera_gaps_leading_frames_copy_first():
+    C = torch.arange(4, dtype=torch.float64)[:, None, None].expand(4, 4, 4).clone()
+    has = torch.tensor([False, True, False, True])
+    out = fill_camera_gaps(C, has)
+    assert out[:, 0, 0].tolist() == [1.0, 1.0, 1.0, 3.0]
+    assert torch.allclose(fill_camera_gaps(C, torch.zeros(4, dtype=torch.bool)), torch.eye(4, dtype=torch.float64).expand(4, 4, 4))
+
+
+def test_placement_recovers_yaw_and_ground_shift():
+    g = torch.Generator().manual_seed(1)
+    F = 8
+    C_ref = G.make_transform(G.aa_to_matrix(torch.randn(F, 3, generator=g, dtype=torch.float64) * 0.2),
+                             torch.randn(F, 3, generator=g, dtype=torch.float64))
+    A = G.make_transform(G.rot_z(torch.tensor(0.7, dtype=torch.float64)), torch.tensor([1.0, -2.0, 0.0], dtype=torch.float64))
+    C_person = G.compose(G.invert(A), C_ref)  # the same cameras seen from the person's own world
+    vis_p = torch.ones(F, dtype=torch.bool)
+    vis_r = torch.zeros(F, dtype=torch.bool)
+    vis_r[::2] = True
+    A_hat = placement_to_reference(C_person, vis_p, C_ref, vis_p)
+    assert torch.allclose(A_hat, A, atol=1e-9)
+    # with the reference visible on only some frames, nearest frames are used: still close for slow cameras
+    C_slow = G.make_transform(torch.eye(3, dtype=torch.float64).expand(F, 3, 3),
+                              torch.linspace(0, 0.05, F, dtype=torch.float64)[:, None].expand(F, 3))
+    A_hat2 = placement_to_reference(G.compose(G.invert(A), C_slow), vis_p, C_slow, vis_r)
+    assert torch.allclose(A_hat2[:3, :3], A[:3, :3], atol=1e-9)
+    assert torch.allclose(A_hat2[:3, 3], A[:3, 3], atol=0.02)
