@@ -1,0 +1,4 @@
+"""Evaluation: alignment, metrics of both protocols (torchmetrics), result files and the report."""
+from . import alignment, metrics
+
+__all__ = ["alignment", "metrics"]

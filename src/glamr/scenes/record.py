@@ -1,0 +1,233 @@
+"""The scene record: everything the global optimizer reads about one sequence, from any dataset.
+
+One ``.npz`` per sequence (:func:`save_scene` / :func:`load_scene`); loading validates every array and a
+wrong shape or a missing key raises :class:`SceneFormatError` naming the file and the key.
+
+Conventions
+-----------
+- World z up, metres; camera OpenCV (x right, y down, z forward); ``T_w2c`` maps world to camera.
+- Frames are global camera-frame indices ``0 .. F-1`` of the sequence at ``fps``.
+- Rotations axis-angle; joints in SMPL's 24-joint order (:mod:`glamr.body.joints`).
+- Camera-frame estimates follow :mod:`glamr.scenes.camera`: the body posed with ``est_root_orient`` and
+  ``est_trans`` (and ``est_betas``) *is* the person in camera coordinates; SMPL rotates about the pelvis.
+
+Scene level (``SceneRecord``)
+    name, source (dataset name), fps, image_size ``(2,)`` int (w, h), K ``(3, 3)`` (the intrinsics the
+    method assumes), num_frames F, persons, gt_T_w2c ``(F, 4, 4)`` or None, gt_K ``(F, 3, 3)`` or None
+    (exact per-frame intrinsics where they differ from ``K``, e.g. the Dynamic-H36M window), meta (JSON dict).
+Per person (``PersonTrack``), T frames of the track:
+    frames ``(T,)`` int64 increasing global indices; bbox ``(T, 4)`` xyxy pixels; vis ``(T,)`` bool;
+    est_body_pose ``(T, 23, 3)``, est_root_orient ``(T, 3)`` (R~), est_trans ``(T, 3)`` (T~), est_betas
+    ``(K,)`` — valid where vis (zeros elsewhere); kp2d ``(T, 24, 3)`` pixels + confidence (0 = missing);
+    ground truth or None: gt_body_pose ``(T, 23, 3)``, gt_root_orient ``(T, 3)`` world, gt_trans ``(T, 3)``
+    world, gt_betas ``(K',)``, gt_joints ``(T, 24, 3)`` world; gender; id.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..utils.errors import UserError
+from ..utils.io import save_npz_atomic
+
+__all__ = ["PersonTrack", "SceneRecord", "SceneFormatError", "save_scene", "load_scene", "load_scene_dir",
+           "FORMAT_VERSION"]
+
+FORMAT_VERSION = 1
+
+_EST = ("est_body_pose", "est_root_orient", "est_trans", "est_betas", "kp2d")
+_GT = ("gt_body_pose", "gt_root_orient", "gt_trans", "gt_betas", "gt_joints")
+
+
+class SceneFormatError(UserError, ValueError):
+    """A scene file (or record) with a missing key or a wrong shape; the message names file and key."""
+
+
+def _shape_spec(T: int) -> dict[str, tuple]:
+    # None = any size for that dim (the shape vector length K)
+    return {
+        "frames": (T,), "bbox": (T, 4), "vis": (T,),
+        "est_body_pose": (T, 23, 3), "est_root_orient": (T, 3), "est_trans": (T, 3), "est_betas": (None,),
+        "kp2d": (T, 24, 3),
+        "gt_body_pose": (T, 23, 3), "gt_root_orient": (T, 3), "gt_trans": (T, 3), "gt_betas": (None,),
+        "gt_joints": (T, 24, 3),
+    }
+
+
+def _check(arr: np.ndarray, want: tuple, where: str, key: str) -> None:
+    if arr.ndim != len(want) or any(w is not None and s != w for s, w in zip(arr.shape, want)):
+        pretty = "(" + ", ".join("K" if w is None else str(w) for w in want) + ")"
+        raise SceneFormatError(f"{where}: {key} has shape {tuple(arr.shape)}, expected {pretty}")
+
+
+@dataclass
+class PersonTrack:
+    frames: np.ndarray
+    bbox: np.ndarray
+    vis: np.ndarray
+    est_body_pose: np.ndarray
+    est_root_orient: np.ndarray
+    est_trans: np.ndarray
+    est_betas: np.ndarray
+    kp2d: np.ndarray
+    gt_body_pose: np.ndarray | None = None
+    gt_root_orient: np.ndarray | None = None
+    gt_trans: np.ndarray | None = None
+    gt_betas: np.ndarray | None = None
+    gt_joints: np.ndarray | None = None
+    gender: str = "neutral"
+    id: str = ""
+
+    def validate(self, where: str = "person", prefix: str = "") -> None:
+        """Coerce dtypes and check shapes; errors read ``<where>: <prefix><key> ...``."""
+        self.frames = np.asarray(self.frames, dtype=np.int64)
+        self.vis = np.asarray(self.vis, dtype=bool)
+        if self.frames.ndim != 1:
+            raise SceneFormatError(f"{where}: {prefix}frames has shape {tuple(self.frames.shape)}, expected (T,)")
+        T = self.frames.shape[0]
+        if T > 1 and np.any(np.diff(self.frames) <= 0):
+            raise SceneFormatError(f"{where}: {prefix}frames must be strictly increasing")
+        for key, want in _shape_spec(T).items():
+            v = getattr(self, key)
+            if v is None:
+                if key in _GT:
+                    continue
+                raise SceneFormatError(f"{where}: missing key {prefix}{key}")
+            if key not in ("frames", "vis"):
+                v = np.asarray(v, dtype=np.float32)
+                setattr(self, key, v)
+            _check(v, want, where, prefix + key)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.frames.shape[0])
+
+    @property
+    def has_gt(self) -> bool:
+        return self.gt_joints is not None
+
+
+@dataclass
+class SceneRecord:
+    name: str
+    fps: float
+    image_size: np.ndarray  # (2,) w, h
+    K: np.ndarray  # (3, 3)
+    num_frames: int
+    persons: list[PersonTrack]
+    gt_T_w2c: np.ndarray | None = None  # (F, 4, 4)
+    gt_K: np.ndarray | None = None  # (F, 3, 3)
+    source: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self, where: str | None = None) -> "SceneRecord":
+        where = where or self.name
+        self.image_size = np.asarray(self.image_size, dtype=np.int64).reshape(-1)
+        _check(self.image_size, (2,), where, "image_size")
+        self.K = np.asarray(self.K, dtype=np.float32)
+        _check(self.K, (3, 3), where, "K")
+        F = int(self.num_frames)
+        for key in ("gt_T_w2c", "gt_K"):
+            v = getattr(self, key)
+            if v is not None:
+                v = np.asarray(v, dtype=np.float32)
+                setattr(self, key, v)
+                _check(v, (F, 4, 4) if key == "gt_T_w2c" else (F, 3, 3), where, key)
+        for i, p in enumerate(self.persons):
+            p.validate(where, prefix=f"p{i}_")
+            if p.num_frames and (p.frames[0] < 0 or p.frames[-1] >= F):
+                raise SceneFormatError(f"{where}: person {i} frames outside 0..{F - 1}")
+        return self
+
+    @property
+    def has_gt(self) -> bool:
+        return bool(self.persons) and all(p.has_gt for p in self.persons)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {
+            "format_version": np.array(FORMAT_VERSION), "name": np.array(self.name), "source": np.array(self.source),
+            "fps": np.array(float(self.fps)), "image_size": np.asarray(self.image_size), "K": np.asarray(self.K),
+            "num_frames": np.array(int(self.num_frames)), "num_persons": np.array(len(self.persons)),
+            "meta": np.array(json.dumps(self.meta, sort_keys=True, default=_json_default)),
+        }
+        for key in ("gt_T_w2c", "gt_K"):
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
+        for i, p in enumerate(self.persons):
+            for f in fields(p):
+                v = getattr(p, f.name)
+                if v is not None:
+                    out[f"p{i}_{f.name}"] = np.asarray(v)
+        return out
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def save_scene(scene: SceneRecord, path: str | os.PathLike) -> Path:
+    """Validate and write ``scene`` atomically to ``path`` (``.npz``)."""
+    scene.validate()
+    return save_npz_atomic(path, **scene.to_arrays())
+
+
+_SCENE_KEYS = ("name", "fps", "image_size", "K", "num_frames", "num_persons")
+_PERSON_RE = re.compile(r"^p(\d+)_(.+)$")
+
+
+def load_scene(path: str | os.PathLike) -> SceneRecord:
+    """Read and validate one scene file; ``SceneFormatError`` names the file and the offending key."""
+    path = Path(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise SceneFormatError(f"{path}: no such scene file") from None
+    except Exception as e:  # noqa: BLE001 - a corrupt file is a user-fixable problem
+        raise SceneFormatError(f"{path}: not a readable .npz scene file ({e})") from None
+    with data:
+        arrays = {k: data[k] for k in data.files}
+    for key in _SCENE_KEYS:
+        if key not in arrays:
+            raise SceneFormatError(f"{path}: missing key {key}")
+    n = int(arrays["num_persons"])
+    per: list[dict[str, np.ndarray]] = [{} for _ in range(n)]
+    for k, v in arrays.items():
+        m = _PERSON_RE.match(k)
+        if m and int(m.group(1)) < n:
+            per[int(m.group(1))][m.group(2)] = v
+    person_fields = {f.name for f in fields(PersonTrack)}
+    persons = []
+    for i, d in enumerate(per):
+        for key in ("frames", "bbox", "vis") + _EST:
+            if key not in d:
+                raise SceneFormatError(f"{path}: missing key p{i}_{key}")
+        kw = {k: (str(v) if k in ("gender", "id") else v) for k, v in d.items() if k in person_fields}
+        persons.append(PersonTrack(**kw))
+    scene = SceneRecord(
+        name=str(arrays["name"]), fps=float(arrays["fps"]), image_size=arrays["image_size"], K=arrays["K"],
+        num_frames=int(arrays["num_frames"]), persons=persons,
+        gt_T_w2c=arrays.get("gt_T_w2c"), gt_K=arrays.get("gt_K"),
+        source=str(arrays.get("source", "")), meta=json.loads(str(arrays.get("meta", "{}"))),
+    )
+    try:
+        scene.validate(str(path))
+    except SceneFormatError as e:
+        msg = str(e)
+        raise SceneFormatError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+    return scene
+
+
+def load_scene_dir(folder: str | os.PathLike) -> list[SceneRecord]:
+    """Every ``*.npz`` scene of a folder, sorted by name."""
+    folder = Path(folder)
+    return [load_scene(p) for p in sorted(folder.glob("*.npz"))]
