@@ -1,0 +1,28 @@
+# Generative motion infiller (CVAE, transformers), sizes at the paper's values (supplementary section 3).
+defaults:
+  - infiller_schema
+  - _self_
+_target_: glamr.models.infiller.InfillerModule
+body: ${body}
+# the window the data module uses unless data.window is set (a sweep changes data.window only)
+default_window: 50
+window: ${data.window}
+# sliding-window context hc and look-ahead hl as fractions of the window (10 and 10 of 50)
+context_frac: 0.2
+lookahead_frac: 0.2
+net:
+  d_model: 256
+  nhead: 8
+  num_layers: 2
+  ff_dim: 512
+  dropout: 0.1
+  mlp_hidden: [512, 256]
+  latent_dim: 128
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 1.0e-3
+kl_weight: 1.0e-3
+# best-of-N sample error in validation / test
+num_samples: 5
+monitor: val/sample_pa_mpjpe

@@ -1,0 +1,20 @@
+# Global trajectory predictor (CVAE, bidirectional LSTMs), sizes at the paper's values (supplementary section 4).
+defaults:
+  - traj_pred_schema
+  - _self_
+_target_: glamr.models.traj_pred.TrajPredModule
+body: ${body}
+default_window: 100
+window: ${data.window}
+net:
+  lstm_hidden: 256
+  lstm_layers: 2
+  mlp_hidden: [512, 256]
+  latent_dim: 128
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 1.0e-4
+kl_weight: 1.0e-3
+num_samples: 5
+monitor: val/pos_err

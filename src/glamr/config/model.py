@@ -1,0 +1,72 @@
+"""Schemas of the ``model`` group (``conf/model/{infiller,traj_pred}.yaml``).
+
+Network sizes default to the paper's values (supplementary sections 3 and 4).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from . import store
+
+
+@dataclass
+class AdamConfig:
+    _target_: str = "torch.optim.Adam"
+    _partial_: bool = True
+    lr: float = 1e-3
+
+
+@dataclass
+class InfillerNetConfig:
+    d_model: int = 256  # key / query / value dimension
+    nhead: int = 8
+    num_layers: int = 2  # transformer blocks per transformer module
+    ff_dim: int = 512
+    dropout: float = 0.1
+    mlp_hidden: list[int] = field(default_factory=lambda: [512, 256])
+    latent_dim: int = 128
+
+
+@dataclass
+class InfillerConfig:
+    _target_: str = "glamr.models.infiller.InfillerModule"
+    body: Any = None
+    default_window: int = 50
+    window: int = 50  # ${data.window}
+    context_frac: float = 0.2  # hc = round(context_frac * window)
+    lookahead_frac: float = 0.2  # hl = round(lookahead_frac * window)
+    net: InfillerNetConfig = field(default_factory=InfillerNetConfig)
+    optimizer: AdamConfig = field(default_factory=AdamConfig)
+    kl_weight: float = 1e-3
+    num_samples: int = 5  # N of the best-of-N sample error
+    monitor: str = "val/sample_pa_mpjpe"
+
+
+@dataclass
+class TrajPredNetConfig:
+    lstm_hidden: int = 256
+    lstm_layers: int = 2
+    mlp_hidden: list[int] = field(default_factory=lambda: [512, 256])
+    latent_dim: int = 128
+    # psi = offset + scale * network output, per channel (dx, dy, z, dphi, eta6d) at 30 fps
+    psi_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.9, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    psi_scale: list[float] = field(default_factory=lambda: [0.03, 0.03, 0.1, 0.03, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3])
+
+
+@dataclass
+class TrajPredConfig:
+    _target_: str = "glamr.models.traj_pred.TrajPredModule"
+    body: Any = None
+    default_window: int = 100
+    window: int = 100  # ${data.window}
+    net: TrajPredNetConfig = field(default_factory=TrajPredNetConfig)
+    optimizer: AdamConfig = field(default_factory=lambda: AdamConfig(lr=1e-4))
+    kl_weight: float = 1e-3
+    num_samples: int = 5
+    monitor: str = "val/pos_err"
+
+
+def register() -> None:
+    store("model", "infiller_schema", InfillerConfig)
+    store("model", "traj_pred_schema", TrajPredConfig)

@@ -1,0 +1,330 @@
+"""Generative motion infiller (SPEC section 3): a CVAE with transformers throughout.
+
+Layers: :class:`InfillerNet` is the CVAE (prior, posterior, decoder, loss; an ``nn.Module``);
+:class:`InfillerModule` the LightningModule (steps, metrics, optimizer); :func:`infill` the inference API
+(autoregressive sliding window over a sequence of any length).
+
+Data conventions: body pose in 6D ``(B, T, 23, 6)`` (``glamr.geometry.matrix_to_rot6d``), root orientation
+excluded; ``vis (B, T)`` True = visible, ``pad (B, T)`` True = real frame (real frames form a prefix);
+``time (B, T)`` frame indices (the networks use them relative to the window's first frame).
+"""
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import hydra
+import lightning as L
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import nn
+
+from ..body import build_body_model
+from ..geometry import aa_to_rot6d, rot6d_to_aa, rot6d_to_matrix
+from .baselines import hold_infill, slerp_infill
+from .components import MLP, QueryTransformer, TimeEncoding, TransformerStack
+from .cvae import CVAE, DiagGaussian, GaussianHead
+from .metrics import WeightedMean, pa_mpjpe
+
+__all__ = ["InfillerNet", "InfillerModule", "infill", "window_split"]
+
+log = logging.getLogger(__name__)
+
+NUM_POSE_JOINTS = 23
+POSE_DIM = NUM_POSE_JOINTS * 6
+
+
+def _relative_time(time: torch.Tensor) -> torch.Tensor:
+    return (time - time[:, :1]).float()
+
+
+class InfillerNet(CVAE):
+    """CVAE over body-pose windows.
+
+    ``cond``: dict ``pose (B, T, 138)`` 6D pose with invisible frames zeroed, ``vis (B, T)``, ``time (B, T)``,
+    ``pad (B, T)``; ``target``: GT 6D pose ``(B, T, 138)``; the decoder returns the full pose ``(B, T, 138)``.
+    """
+
+    def __init__(self, d_model: int = 256, nhead: int = 8, num_layers: int = 2, ff_dim: int = 512,
+                 dropout: float = 0.1, mlp_hidden: tuple[int, ...] = (512, 256), latent_dim: int = 128,
+                 kl_weight: float = 1e-3) -> None:
+        super().__init__(latent_dim, kl_weight)
+        stack = dict(d_model=d_model, nhead=nhead, num_layers=num_layers, ff_dim=ff_dim, dropout=dropout)
+        self.time_enc = TimeEncoding(d_model)
+        # prior p(z | visible motion): token MLP -> transformer -> two learnable query tokens -> (mu, logvar)
+        self.prior_in = MLP(POSE_DIM + 1, mlp_hidden, d_model)
+        self.prior_enc = TransformerStack(**stack)
+        self.prior_query = QueryTransformer(2, **stack)
+        self.prior_head = GaussianHead(d_model, latent_dim)
+        # posterior q(z | GT motion): token MLP, two learnable tokens appended -> transformer -> (mu, logvar)
+        self.post_in = MLP(POSE_DIM, mlp_hidden, d_model)
+        self.post_tokens = nn.Parameter(torch.randn(2, d_model) * 0.02)
+        self.post_enc = TransformerStack(**stack)
+        self.post_head = GaussianHead(d_model, latent_dim)
+        # decoder: (visible motion, z) per token -> transformer -> full pose
+        self.dec_in = MLP(POSE_DIM + 1 + latent_dim, mlp_hidden, d_model)
+        self.dec_enc = TransformerStack(**stack)
+        self.dec_out = MLP(d_model, mlp_hidden, POSE_DIM)
+
+    def _cond_tokens(self, cond: dict[str, torch.Tensor]) -> torch.Tensor:
+        return torch.cat([cond["pose"], cond["vis"].to(cond["pose"].dtype)[..., None]], dim=-1)
+
+    def prior(self, cond: dict[str, torch.Tensor]) -> DiagGaussian:
+        x = self.prior_in(self._cond_tokens(cond)) + self.time_enc(_relative_time(cond["time"]))
+        x = self.prior_enc(x, cond.get("pad"))
+        q = self.prior_query(x, cond.get("pad"))
+        return self.prior_head(q[:, 0], q[:, 1])
+
+    def posterior(self, cond: dict[str, torch.Tensor], target: torch.Tensor) -> DiagGaussian:
+        x = self.post_in(target) + self.time_enc(_relative_time(cond["time"]))
+        B, T = x.shape[:2]
+        x = torch.cat([x, self.post_tokens.unsqueeze(0).expand(B, -1, -1)], dim=1)
+        pad = cond.get("pad")
+        if pad is not None:
+            pad = torch.cat([pad, pad.new_ones(B, 2)], dim=1)
+        x = self.post_enc(x, pad)
+        return self.post_head(x[:, T], x[:, T + 1])
+
+    def decode(self, z: torch.Tensor, cond: dict[str, torch.Tensor]) -> torch.Tensor:
+        tok = self._cond_tokens(cond)
+        zt = z[:, None, :].expand(-1, tok.shape[1], -1)
+        x = self.dec_in(torch.cat([tok, zt], dim=-1)) + self.time_enc(_relative_time(cond["time"]))
+        return self.dec_out(self.dec_enc(x, cond.get("pad")))
+
+    def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor, cond: dict[str, torch.Tensor]
+                            ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """MSE of the 6D pose over real frames."""
+        se = ((pred - target) ** 2).mean(-1)
+        pad = cond.get("pad")
+        w = torch.ones_like(se) if pad is None else pad.to(se.dtype)
+        return (se * w).sum() / w.sum().clamp(min=1.0), {}
+
+
+def make_cond(pose6d: torch.Tensor, vis: torch.Tensor, time: torch.Tensor | None = None,
+              pad: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """Infiller condition from a 6D pose ``(B, T, 23, 6)`` or ``(B, T, 138)`` and masks ``(B, T)``."""
+    pose = pose6d.reshape(*pose6d.shape[:2], POSE_DIM)
+    vis = vis.bool()
+    if pad is None:
+        pad = torch.ones_like(vis)
+    vis = vis & pad
+    if time is None:
+        time = torch.arange(pose.shape[1], device=pose.device).expand(pose.shape[0], -1)
+    return {"pose": pose * vis[..., None].to(pose.dtype), "vis": vis, "time": time, "pad": pad.bool()}
+
+
+def split_context(window: int, context_frac: float, lookahead_frac: float) -> tuple[int, int]:
+    """Context and look-ahead frame counts ``(hc, hl)`` of a window (rounded fractions)."""
+    hc, hl = int(round(context_frac * window)), int(round(lookahead_frac * window))
+    if hc + hl >= window:
+        raise ValueError(f"window {window}: context {hc} + look-ahead {hl} leaves no frame to fill")
+    return hc, hl
+
+
+class InfillerModule(L.LightningModule):
+    """LightningModule of the motion infiller.
+
+    Every constructor argument is a plain value or dict (saved as hyperparameters), so
+    ``InfillerModule.load_from_checkpoint(path)`` rebuilds the model, body model included.
+    """
+
+    def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 50,
+                 default_window: int = 50, context_frac: float = 0.2, lookahead_frac: float = 0.2,
+                 optimizer: dict | None = None, kl_weight: float = 1e-3, num_samples: int = 5,
+                 monitor: str = "val/sample_pa_mpjpe") -> None:
+        super().__init__()
+        body = _plain(body)
+        net = _plain(net) or {}
+        optimizer = _plain(optimizer) or {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
+        self.save_hyperparameters()
+        self.body = build_body_model(body)
+        for p in self.body.parameters():
+            p.requires_grad_(False)
+        self.net = InfillerNet(**net, kl_weight=kl_weight)
+        self.context, self.lookahead = split_context(window, context_frac, lookahead_frac)
+        self.metric_names = ("recon", "sample", "slerp", "hold")
+        self.val_metrics = nn.ModuleDict({k: WeightedMean() for k in self.metric_names})
+        self.test_metrics = nn.ModuleDict({k: WeightedMean() for k in self.metric_names})
+
+    # -- batches ---------------------------------------------------------------------------------
+    @staticmethod
+    def batch_cond(batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        pose = batch["body_pose_6d"].flatten(-2)
+        cond = make_cond(pose, batch["vis_mask"], batch.get("time"), batch.get("pad_mask"))
+        return cond, pose
+
+    def joints(self, pose6d: torch.Tensor, betas: torch.Tensor | None) -> torch.Tensor:
+        """Body-model joints ``(..., T, 24, 3)`` of a 6D pose ``(..., T, 138)`` (no root rotation)."""
+        R = rot6d_to_matrix(pose6d.reshape(*pose6d.shape[:-1], NUM_POSE_JOINTS, 6))
+        if betas is not None:
+            betas = betas.unsqueeze(-2)  # (B, 1, K) broadcasts over time (and leading sample dims)
+        return self.body(R, betas=betas).joints
+
+    # -- training ----------------------------------------------------------------------------------
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        cond, target = self.batch_cond(batch)
+        out = self.net(cond, target)
+        bs = target.shape[0]
+        self.log("train/loss", out.loss, prog_bar=True, batch_size=bs)
+        for k, v in out.terms.items():
+            self.log(f"train/{k}", v, batch_size=bs)
+        return out.loss
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._eval_step(batch, batch_idx, "val", self.val_metrics)
+
+    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._eval_step(batch, batch_idx, "test", self.test_metrics)
+
+    def _eval_step(self, batch: dict[str, torch.Tensor], batch_idx: int, stage: str, metrics: nn.ModuleDict) -> None:
+        cond, target = self.batch_cond(batch)
+        out = self.net(cond, target)
+        B, T = target.shape[:2]
+        self.log(f"{stage}/loss", out.loss, batch_size=B, sync_dist=True)
+        self.log(f"{stage}/kl", out.terms["kl"], batch_size=B, sync_dist=True)
+        occ = (~cond["vis"]) & cond["pad"]
+        n_occ = occ.sum(-1).to(target.dtype)
+        betas = batch.get("betas")
+        gt_j = self.joints(target, betas)
+
+        def seq_err(pred6d: torch.Tensor) -> torch.Tensor:  # (..., B, T, 138) -> per-sequence mean on occluded
+            e = pa_mpjpe(self.joints(pred6d, betas), gt_j.expand(*pred6d.shape[:-3], *gt_j.shape))
+            return (e * occ).sum(-1) / n_occ.clamp(min=1)
+
+        gen = torch.Generator(device="cpu").manual_seed(1000 + batch_idx)
+        N = max(1, int(self.hparams.num_samples))
+        samples = self.net.sample(cond, N, generator=gen).reshape(N, B, T, POSE_DIM)
+        aa = batch["body_pose"]
+        vis_real = cond["vis"]
+        errs = {
+            "recon": seq_err(self.net.reconstruct(cond, target)),
+            "sample": seq_err(samples).min(0).values,
+            "slerp": seq_err(aa_to_rot6d(slerp_infill(aa, vis_real)).flatten(-2)),
+            "hold": seq_err(aa_to_rot6d(hold_infill(aa, vis_real)).flatten(-2)),
+        }
+        for k, e in errs.items():
+            metrics[k].update(e * 1000.0, n_occ)
+            self.log(f"{stage}/{k}_pa_mpjpe", metrics[k], on_step=False, on_epoch=True, batch_size=B)
+
+    def on_test_epoch_end(self) -> None:
+        rows = {k: float(self.test_metrics[k].compute()) for k in self.metric_names}
+        if self.trainer is None or self.trainer.is_global_zero:
+            print(format_table(rows, int(self.hparams.num_samples)))
+
+    def configure_optimizers(self) -> Any:
+        opt = hydra.utils.instantiate(self.hparams.optimizer, _convert_="all")
+        return opt(params=[p for p in self.parameters() if p.requires_grad])
+
+    # -- inference ---------------------------------------------------------------------------------
+    def infill(self, body_pose: Any, vis_mask: Any, num_samples: int = 1, **kwargs: Any) -> torch.Tensor:
+        """See :func:`infill`."""
+        return infill(self, body_pose, vis_mask, num_samples, **kwargs)
+
+
+def format_table(rows: dict[str, float], num_samples: int) -> str:
+    """The infiller's evaluation table (PA-MPJPE in mm on occluded frames)."""
+    names = {"recon": "CVAE reconstruction (posterior z)", "sample": f"CVAE best-of-{num_samples} (prior z)",
+             "slerp": "baseline: slerp interpolation", "hold": "baseline: hold last visible"}
+    lines = ["PA-MPJPE on occluded frames (mm)", "-" * 48]
+    lines += [f"{names[k]:<38}{v:10.1f}" for k, v in rows.items()]
+    return "\n".join(lines)
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, DictConfig):
+        return OmegaConf.to_container(x, resolve=True)
+    return x
+
+
+# ------------------------------------------------------------------------------------------------------
+# Sliding-window inference
+# ------------------------------------------------------------------------------------------------------
+def window_split(T: int, window: int, context: int, lookahead: int) -> list[tuple[int, int, int]]:
+    """Autoregressive schedule ``[(win_start, fill_start, fill_end), ...]`` covering frames ``[0, T)``.
+
+    Each step looks at ``[win_start, win_start + window)`` (clipped to ``T``): the ``context`` frames before
+    ``fill_start`` are already filled, ``[fill_start, fill_end)`` is filled, the rest is look-ahead. The first
+    step also fills its context region; the last one fills up to ``T``.
+    """
+    if window <= context + lookahead:
+        raise ValueError(f"window {window} must exceed context {context} + look-ahead {lookahead}")
+    steps = []
+    f0 = 0
+    while f0 < T:
+        a = min(max(0, f0 - context), max(0, T - window))
+        f1 = T if a + window >= T else a + window - lookahead
+        steps.append((a, f0, f1))
+        f0 = f1
+    return steps
+
+
+@torch.no_grad()
+def infill(model: Any, body_pose: Any, vis_mask: Any, num_samples: int = 1, *, window: int | None = None,
+           context: int | None = None, lookahead: int | None = None, mean: bool = False,
+           generator: torch.Generator | None = None, seed: int | None = None) -> torch.Tensor:
+    """Infill the invisible frames of a body-pose sequence of any length.
+
+    Args:
+        model: an :class:`InfillerModule` (or its ``InfillerNet``; then ``window``/``context``/``lookahead``
+            are required).
+        body_pose: axis-angle ``(T, 23, 3)`` (tensor or array; any values on invisible frames).
+        vis_mask: ``(T,)`` bool, True = visible.
+        num_samples: number of independent samples (each its own autoregressive chain).
+        window, context, lookahead: ``h``, ``hc``, ``hl``; default: the model's config
+            (``window`` and ``round(0.2 * window)``). ``context = lookahead = 0`` is allowed.
+        mean: decode the prior mean instead of sampling (deterministic).
+        generator / seed: RNG of the latent samples.
+    Returns:
+        ``(num_samples, T, 23, 3)`` axis-angle, float32, on the model's device; visible frames are the input
+        values unchanged.
+    """
+    net: InfillerNet = model.net if isinstance(model, InfillerModule) else model
+    if window is None:
+        window = int(model.hparams.window)
+    if context is None or lookahead is None:
+        if isinstance(model, InfillerModule):
+            hc, hl = split_context(window, model.hparams.context_frac, model.hparams.lookahead_frac)
+        else:
+            hc = hl = int(round(0.2 * window))
+        context = hc if context is None else context
+        lookahead = hl if lookahead is None else lookahead
+    param = next(net.parameters())
+    device, dtype = param.device, param.dtype
+    pose = torch.as_tensor(np.asarray(body_pose) if not isinstance(body_pose, torch.Tensor) else body_pose)
+    pose = pose.to(device=device, dtype=dtype).reshape(-1, NUM_POSE_JOINTS, 3)
+    vis = torch.as_tensor(np.asarray(vis_mask) if not isinstance(vis_mask, torch.Tensor) else vis_mask)
+    vis = vis.to(device=device).bool().reshape(-1)
+    T = pose.shape[0]
+    if vis.shape[0] != T:
+        raise ValueError(f"infill: vis_mask has {vis.shape[0]} frames, body_pose {T}")
+    S = int(num_samples)
+    out = pose.unsqueeze(0).repeat(S, 1, 1, 1)
+    if bool(vis.all()) or T == 0:
+        return out
+    if generator is None and seed is not None:
+        generator = torch.Generator(device="cpu").manual_seed(seed)
+    x6 = aa_to_rot6d(pose).reshape(T, POSE_DIM)
+    x6 = torch.where(vis[:, None], x6, torch.zeros_like(x6)).unsqueeze(0).repeat(S, 1, 1)  # (S, T, 138)
+    known = vis.clone()
+    was_training = net.training
+    net.eval()
+    try:
+        for a, f0, f1 in window_split(T, window, context, lookahead):
+            if bool(vis[f0:f1].all()):
+                known[f0:f1] = True
+                continue
+            b = min(a + window, T)
+            k = known[a:b].unsqueeze(0).expand(S, -1)
+            cond = make_cond(x6[:, a:b], k)
+            p = net.prior(cond)
+            z = p.mu if mean else p.rsample(generator=generator)
+            y = net.decode(z, cond)  # (S, b - a, 138)
+            fill = (~vis[f0:f1])[None, :, None]
+            x6[:, f0:f1] = torch.where(fill, y[:, f0 - a:f1 - a], x6[:, f0:f1])
+            known[f0:f1] = True
+    finally:
+        net.train(was_training)
+    filled = rot6d_to_aa(x6.reshape(S, T, NUM_POSE_JOINTS, 6))
+    return torch.where(vis[None, :, None, None], out, filled)

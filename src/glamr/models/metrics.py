@@ -1,0 +1,67 @@
+"""Small metric functions of the model issues (PA-MPJPE, root-trajectory errors) and a weighted mean.
+
+``glamr.eval`` holds the project's full evaluation metrics; these are what training/validation log.
+Positions are metres in, millimetres out where the name says ``_mm``.
+"""
+from __future__ import annotations
+
+import math
+
+import roma
+import torch
+from torchmetrics import Metric
+
+from ..geometry import heading_angle, wrap_angle
+
+__all__ = ["pa_mpjpe", "root_errors", "WeightedMean"]
+
+
+def pa_mpjpe(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Per-frame PA-MPJPE (m) of joints ``(..., J, 3)`` after a similarity Procrustes fit -> ``(...)``."""
+    pred, gt = pred.double(), gt.double()
+    R, t, s = roma.rigid_points_registration(pred, gt, compute_scaling=True)
+    aligned = s[..., None, None] * (pred @ R.transpose(-1, -2)) + t[..., None, :]
+    return (aligned - gt).norm(dim=-1).mean(-1).float()
+
+
+def root_errors(pred_trans: torch.Tensor, pred_R: torch.Tensor, gt_trans: torch.Tensor, gt_R: torch.Tensor,
+                mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """Root-trajectory errors per sequence ``(B,)`` of trajectories already aligned at frame 0.
+
+    ``*_trans (B, T, 3)``, ``*_R (B, T, 3, 3)``, ``mask (B, T)`` True = real frame.
+    Returns mean / final root position error (m), heading error (deg), root height error (m).
+    """
+    if mask is None:
+        mask = torch.ones(gt_trans.shape[:2], dtype=torch.bool, device=gt_trans.device)
+    w = mask.to(gt_trans.dtype)
+    n = w.sum(-1).clamp(min=1)
+    pos = (pred_trans - gt_trans).norm(dim=-1)
+    last = (mask.long().sum(-1) - 1).clamp(min=0)
+    dphi = wrap_angle(heading_angle(pred_R) - heading_angle(gt_R)).abs() * (180.0 / math.pi)
+    dz = (pred_trans[..., 2] - gt_trans[..., 2]).abs()
+    return {
+        "pos": (pos * w).sum(-1) / n,
+        "final_pos": pos.gather(1, last[:, None]).squeeze(1),
+        "heading_deg": (dphi * w).sum(-1) / n,
+        "height": (dz * w).sum(-1) / n,
+    }
+
+
+class WeightedMean(Metric):
+    """Mean of values with weights (e.g. per-frame errors weighted by the occluded-frame mask)."""
+
+    full_state_update = False
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.add_state("total", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("weight", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, value: torch.Tensor, weight: torch.Tensor | None = None) -> None:
+        value = value.detach().double()
+        weight = torch.ones_like(value) if weight is None else weight.detach().to(value.dtype)
+        self.total += (value * weight).sum()
+        self.weight += weight.sum()
+
+    def compute(self) -> torch.Tensor:
+        return (self.total / self.weight.clamp(min=1e-12)).float()

@@ -1,0 +1,281 @@
+"""Global trajectory predictor (SPEC section 4): a CVAE with bidirectional LSTMs on egocentric trajectories.
+
+Input: local 3D joints ``(B, T, 24, 3)`` from the body model's joint function without root rotation and
+translation (``joints_local`` of a batch). Output: the egocentric trajectory psi ``(B, T, 10)``
+(``glamr.geometry.global_to_ego``), accumulated into a global trajectory with ``ego_to_global``.
+
+Trajectories are canonicalised at their first frame (:func:`canonicalize`): expressed in frame 0's heading
+coordinate, so psi_0 = (0, 0, z_0, 0, eta_0) and a predicted trajectory starts at the origin with heading 0.
+That is also the alignment (xy and heading at the first frame) under which the metrics are computed.
+
+Layers: :class:`TrajPredNet` (the CVAE), :class:`TrajPredModule` (LightningModule),
+:func:`predict_trajectory` (inference API).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import hydra
+import lightning as L
+import numpy as np
+import torch
+from torch import nn
+
+from ..body import build_body_model
+from ..geometry import (
+    PSI_DIM,
+    aa_to_matrix,
+    ego_to_global,
+    global_to_ego,
+    heading_rotation,
+    matrix_to_aa,
+    wrap_angle,
+)
+from .baselines import standing_still, walk_straight
+from .components import MLP, BiLSTM, masked_mean
+from .cvae import CVAE, DiagGaussian, GaussianHead
+from .infiller import _plain
+from .metrics import WeightedMean, root_errors
+
+__all__ = ["TrajPredNet", "TrajPredModule", "predict_trajectory", "canonicalize", "psi_to_global"]
+
+NUM_JOINTS = 24
+# Representation constants of psi at 30 fps: offset and scale that bring every channel to ~unit range.
+PSI_OFFSET = (0.0, 0.0, 0.9, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+PSI_SCALE = (0.03, 0.03, 0.1, 0.03, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3)
+DPHI = 3
+
+
+def canonicalize(trans: torch.Tensor, R: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Express a trajectory ``trans (B, T, 3)``, ``R (B, T, 3, 3)`` in the heading coordinate of frame 0."""
+    H0t = heading_rotation(R[:, 0]).transpose(-1, -2)  # (B, 3, 3) world -> heading
+    origin = torch.cat([trans[:, :1, :2], torch.zeros_like(trans[:, :1, 2:])], dim=-1)
+    t = ((trans - origin) @ H0t.transpose(-1, -2))
+    return t, H0t[:, None] @ R
+
+
+def psi_to_global(psi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Predicted psi ``(..., T, 10)`` -> (trans, R) starting at the origin with heading 0."""
+    psi = psi.clone()
+    psi[..., 0, [0, 1, DPHI]] = 0.0
+    return ego_to_global(psi)
+
+
+class TrajPredNet(CVAE):
+    """CVAE: ``cond`` = dict ``joints (B, T, 72)``, ``pad (B, T)``; ``target`` = normalised psi ``(B, T, 10)``."""
+
+    def __init__(self, lstm_hidden: int = 256, lstm_layers: int = 2, mlp_hidden: Sequence[int] = (512, 256),
+                 latent_dim: int = 128, kl_weight: float = 1e-3,
+                 psi_offset: Sequence[float] = PSI_OFFSET, psi_scale: Sequence[float] = PSI_SCALE) -> None:
+        super().__init__(latent_dim, kl_weight)
+        self.register_buffer("psi_offset", torch.tensor(list(psi_offset), dtype=torch.float32), persistent=False)
+        self.register_buffer("psi_scale", torch.tensor(list(psi_scale), dtype=torch.float32), persistent=False)
+        feat = int(mlp_hidden[-1])
+        # context: local joints -> token MLP -> BiLSTM
+        self.ctx_mlp = MLP(NUM_JOINTS * 3, mlp_hidden)
+        self.ctx_lstm = BiLSTM(feat, lstm_hidden, lstm_layers)
+        ctx = self.ctx_lstm.out_dim
+        # prior p(v | motion): BiLSTM -> token MLP -> mean pool -> Gaussian
+        self.prior_lstm = BiLSTM(ctx, lstm_hidden, lstm_layers)
+        self.prior_mlp = MLP(self.prior_lstm.out_dim, mlp_hidden)
+        self.prior_head = GaussianHead(feat, latent_dim)
+        # posterior q(v | psi, motion)
+        self.post_in = MLP(PSI_DIM, mlp_hidden)
+        self.post_lstm = BiLSTM(ctx + feat, lstm_hidden, lstm_layers)
+        self.post_mlp = MLP(self.post_lstm.out_dim, mlp_hidden)
+        self.post_head = GaussianHead(feat, latent_dim)
+        # decoder: (context, v) per frame -> BiLSTM -> token MLP -> psi
+        self.dec_lstm = BiLSTM(ctx + latent_dim, lstm_hidden, lstm_layers)
+        self.dec_mlp = MLP(self.dec_lstm.out_dim, mlp_hidden, PSI_DIM)
+
+    # normalisation of psi
+    def normalize(self, psi: torch.Tensor) -> torch.Tensor:
+        return (psi - self.psi_offset) / self.psi_scale
+
+    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.psi_scale + self.psi_offset
+
+    def context(self, cond: dict[str, torch.Tensor]) -> torch.Tensor:
+        if "ctx" not in cond:
+            cond["ctx"] = self.ctx_lstm(self.ctx_mlp(cond["joints"]), cond.get("pad"))
+        return cond["ctx"]
+
+    def prior(self, cond: dict[str, torch.Tensor]) -> DiagGaussian:
+        h = self.prior_mlp(self.prior_lstm(self.context(cond), cond.get("pad")))
+        return self.prior_head(masked_mean(h, cond.get("pad")))
+
+    def posterior(self, cond: dict[str, torch.Tensor], target: torch.Tensor) -> DiagGaussian:
+        x = torch.cat([self.context(cond), self.post_in(target)], dim=-1)
+        h = self.post_mlp(self.post_lstm(x, cond.get("pad")))
+        return self.post_head(masked_mean(h, cond.get("pad")))
+
+    def decode(self, z: torch.Tensor, cond: dict[str, torch.Tensor]) -> torch.Tensor:
+        ctx = self.context(cond)
+        x = torch.cat([ctx, z[:, None, :].expand(-1, ctx.shape[1], -1)], dim=-1)
+        return self.dec_mlp(self.dec_lstm(x, cond.get("pad")))
+
+    def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor, cond: dict[str, torch.Tensor]
+                            ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """MSE of normalised psi over real frames; the heading change is compared on the circle."""
+        d = pred - target
+        dphi = wrap_angle(d[..., DPHI] * self.psi_scale[DPHI]) / self.psi_scale[DPHI]
+        d = torch.cat([d[..., :DPHI], dphi[..., None], d[..., DPHI + 1:]], dim=-1)
+        se = d ** 2
+        pad = cond.get("pad")
+        w = torch.ones_like(se[..., 0]) if pad is None else pad.to(se.dtype)
+        n = w.sum().clamp(min=1.0)
+        per = (se * w[..., None]).sum((0, 1)) / n
+        terms = {"psi_xy": per[:2].mean(), "psi_z": per[2], "psi_dphi": per[DPHI], "psi_eta": per[4:].mean()}
+        return per.mean(), terms
+
+
+def make_cond(joints_local: torch.Tensor, pad: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    j = joints_local.reshape(*joints_local.shape[:2], NUM_JOINTS * 3)
+    if pad is None:
+        pad = torch.ones(j.shape[:2], dtype=torch.bool, device=j.device)
+    return {"joints": j, "pad": pad.bool()}
+
+
+class TrajPredModule(L.LightningModule):
+    """LightningModule of the trajectory predictor; ``load_from_checkpoint(path)`` needs no arguments."""
+
+    def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 100,
+                 default_window: int = 100, optimizer: dict | None = None, kl_weight: float = 1e-3,
+                 num_samples: int = 5, monitor: str = "val/pos_err") -> None:
+        super().__init__()
+        body = _plain(body)
+        net = _plain(net) or {}
+        optimizer = _plain(optimizer) or {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-4}
+        self.save_hyperparameters()
+        self.body = build_body_model(body)
+        for p in self.body.parameters():
+            p.requires_grad_(False)
+        self.net = TrajPredNet(**net, kl_weight=kl_weight)
+        self.rows = ("model", "recon", "best", "still", "straight")
+        self.errs = ("pos", "final_pos", "heading_deg", "height")
+        self.val_metrics = nn.ModuleDict({f"{r}_{e}": WeightedMean() for r in self.rows for e in self.errs})
+        self.test_metrics = nn.ModuleDict({f"{r}_{e}": WeightedMean() for r in self.rows for e in self.errs})
+
+    def batch_cond(self, batch: dict[str, torch.Tensor]) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor]:
+        trans, R = canonicalize(batch["trans"], aa_to_matrix(batch["root_orient"]))
+        psi = global_to_ego(trans, R)
+        cond = make_cond(batch["joints_local"], batch.get("pad_mask"))
+        return cond, self.net.normalize(psi), trans, R
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        cond, target, _, _ = self.batch_cond(batch)
+        out = self.net(cond, target)
+        bs = target.shape[0]
+        self.log("train/loss", out.loss, prog_bar=True, batch_size=bs)
+        for k, v in out.terms.items():
+            self.log(f"train/{k}", v, batch_size=bs)
+        return out.loss
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._eval_step(batch, batch_idx, "val", self.val_metrics)
+
+    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._eval_step(batch, batch_idx, "test", self.test_metrics)
+
+    def _eval_step(self, batch: dict[str, torch.Tensor], batch_idx: int, stage: str, metrics: nn.ModuleDict) -> None:
+        cond, target, gt_t, gt_R = self.batch_cond(batch)
+        out = self.net(cond, target)
+        B = target.shape[0]
+        self.log(f"{stage}/loss", out.loss, batch_size=B, sync_dist=True)
+        pad = cond["pad"]
+        n = pad.sum(-1).to(gt_t.dtype)
+
+        def errors(psi_norm: torch.Tensor) -> dict[str, torch.Tensor]:
+            t, R = psi_to_global(self.net.denormalize(psi_norm))
+            return root_errors(t, R, gt_t.expand_as(t), gt_R.expand_as(R), pad.expand(t.shape[:-1]))
+
+        N = max(1, int(self.hparams.num_samples))
+        gen = torch.Generator(device="cpu").manual_seed(2000 + batch_idx)
+        samples = self.net.sample(cond, N, generator=gen).reshape(N, *target.shape)
+        best_e = errors(samples)
+        best_i = best_e["pos"].argmin(0)
+        rows = {
+            "model": errors(self.net.sample(cond, mean=True)),
+            "recon": errors(self.net.reconstruct(cond, target)),
+            "best": {k: v.gather(0, best_i[None]).squeeze(0) for k, v in best_e.items()},
+            "still": root_errors(*standing_still(gt_t, gt_R), gt_t, gt_R, pad),
+            "straight": root_errors(*walk_straight(gt_t, gt_R, pad), gt_t, gt_R, pad),
+        }
+        for r, errs in rows.items():
+            for e, v in errs.items():
+                key = f"{r}_{e}"
+                metrics[key].update(v, n)
+                name = f"{stage}/{e}_err" if r == "model" else f"{stage}/{r}_{e}_err"
+                self.log(name, metrics[key], on_step=False, on_epoch=True, batch_size=B)
+
+    def on_test_epoch_end(self) -> None:
+        table = {r: {e: float(self.test_metrics[f"{r}_{e}"].compute()) for e in self.errs} for r in self.rows}
+        if self.trainer is None or self.trainer.is_global_zero:
+            print(format_table(table, int(self.hparams.window), int(self.hparams.num_samples)))
+
+    def configure_optimizers(self) -> Any:
+        opt = hydra.utils.instantiate(self.hparams.optimizer, _convert_="all")
+        return opt(params=[p for p in self.parameters() if p.requires_grad])
+
+    def predict(self, body_pose: Any, **kwargs: Any) -> dict[str, torch.Tensor]:
+        """See :func:`predict_trajectory`."""
+        return predict_trajectory(self, body_pose, **kwargs)
+
+
+def format_table(table: dict[str, dict[str, float]], window: int, num_samples: int, title: str | None = None) -> str:
+    names = {"model": "CVAE (prior mean)", "recon": "CVAE reconstruction (posterior)",
+             "best": f"CVAE best-of-{num_samples}", "still": "baseline: standing still",
+             "straight": "baseline: straight at mean speed"}
+    head = title or f"Root trajectory errors over {window}-frame windows (aligned at frame 0)"
+    lines = [head, f"{'':<34}{'mean pos (m)':>13}{'final pos (m)':>14}{'heading (deg)':>14}{'height (m)':>11}"]
+    for r, e in table.items():
+        lines.append(f"{names.get(r, r):<34}{e['pos']:13.3f}{e['final_pos']:14.3f}{e['heading_deg']:14.2f}"
+                     f"{e['height']:11.3f}")
+    return "\n".join(lines)
+
+
+@torch.no_grad()
+def predict_trajectory(model: TrajPredModule, body_pose: Any, betas: Any = None, num_samples: int = 1, *,
+                       mean: bool = False, generator: torch.Generator | None = None,
+                       seed: int | None = None) -> dict[str, torch.Tensor]:
+    """Predict global trajectories from body motion alone.
+
+    Args:
+        model: a :class:`TrajPredModule`.
+        body_pose: axis-angle ``(T, 23, 3)`` or a batch ``(B, T, 23, 3)`` (e.g. several infilled samples).
+        betas: shape vector ``(K,)`` or ``(B, K)`` of the body model (None: mean shape).
+        num_samples: latent samples per input; ``mean=True`` decodes the prior mean (then 1 sample).
+    Returns:
+        dict with ``psi (S, [B,] T, 10)``, ``trans (S, [B,] T, 3)``, ``root_orient`` (axis-angle, same
+        leading shape) and ``R`` (rotation matrices); each trajectory starts at the origin with heading 0.
+    """
+    param = next(model.net.parameters())
+    pose = torch.as_tensor(np.asarray(body_pose) if not isinstance(body_pose, torch.Tensor) else body_pose)
+    pose = pose.to(device=param.device, dtype=param.dtype)
+    single = pose.dim() == 3
+    if single:
+        pose = pose[None]
+    if betas is not None:
+        betas = torch.as_tensor(np.asarray(betas) if not isinstance(betas, torch.Tensor) else betas)
+        betas = betas.to(device=param.device, dtype=param.dtype)
+        betas = betas.reshape(-1, betas.shape[-1]).expand(pose.shape[0], -1)[:, None]
+    B, T = pose.shape[:2]
+    if generator is None and seed is not None:
+        generator = torch.Generator(device="cpu").manual_seed(seed)
+    was_training = model.net.training
+    model.net.eval()
+    try:
+        joints = model.body(pose, betas=betas).joints  # (B, T, 24, 3), no root rotation / translation
+        cond = make_cond(joints)
+        S = 1 if mean else int(num_samples)
+        psi = model.net.sample(cond, S, generator=generator, mean=mean).reshape(S, B, T, PSI_DIM)
+        psi = model.net.denormalize(psi)
+        psi[..., 0, [0, 1, DPHI]] = 0.0
+    finally:
+        model.net.train(was_training)
+    trans, R = ego_to_global(psi)
+    out = {"psi": psi, "trans": trans, "R": R, "root_orient": matrix_to_aa(R)}
+    if single:
+        out = {k: v[:, 0] for k, v in out.items()}
+    return out
