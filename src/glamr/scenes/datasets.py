@@ -1,0 +1,149 @@
+"""``dataset`` config -> a folder of scene records, generated or converted once and cached.
+
+The cache folder is ``<dataset.cache_dir>/scenes/<name>-<split>-<hash>/`` where the hash covers the
+resolved dataset config, the body config and the motion-source (``data``) config, so changing any of them
+regenerates; ``index.json`` (written last) marks a complete folder. ``dataset.scene_dir`` points at a ready
+folder instead (nothing is generated).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from ..utils.errors import MissingFileError, UserError
+from ..utils.io import write_json_atomic
+from .record import FORMAT_VERSION, SceneRecord, load_scene, save_scene
+
+__all__ = ["prepare_scenes", "load_dataset", "dataset_key", "default_motion_fn", "GENERATOR_VERSION"]
+
+log = logging.getLogger(__name__)
+
+#: bump when a generator or loader changes what it writes (invalidates caches)
+GENERATOR_VERSION = 1
+
+_IGNORED_KEYS = ("cache_dir", "scene_dir", "eval_joints", "metrics")
+
+
+def _plain(cfg: Any) -> Any:
+    if cfg is None:
+        return None
+    if OmegaConf.is_config(cfg):
+        return OmegaConf.to_container(cfg, resolve=True)
+    if hasattr(cfg, "__dataclass_fields__"):
+        return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    return cfg
+
+
+def _as_config(cfg: Any) -> DictConfig:
+    if isinstance(cfg, DictConfig):
+        return cfg
+    return OmegaConf.create(_plain(cfg))
+
+
+def dataset_key(cfg_dataset: Any, body_cfg: Any = None, data_cfg: Any = None) -> str:
+    """Hash (12 hex digits) of everything that changes the generated records."""
+    d = {k: v for k, v in _plain(cfg_dataset).items() if k not in _IGNORED_KEYS}
+    blob = json.dumps({"dataset": d, "body": _plain(body_cfg), "data": _plain(data_cfg),
+                       "format": FORMAT_VERSION, "generator": GENERATOR_VERSION}, sort_keys=True, default=str)
+    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+MotionFn = Callable[[int, int, int], list]
+
+
+def default_motion_fn(data_cfg: Any, body: Any, fps: float = 30.0) -> MotionFn:
+    """Motions for the synthetic scenes: the synthetic generator, or the ``data`` source's test split."""
+    if data_cfg is None:
+        try:
+            from ..data.synthetic import generate_motion
+        except ImportError as e:  # pragma: no cover - depends on another module being present
+            raise UserError(f"the synthetic motion generator (glamr.data.synthetic) is unavailable: {e}") from None
+        return lambda P, F, seed: generate_motion(num_sequences=P, num_frames=F, seed=seed)
+    from ..data import load_source  # type: ignore[attr-defined]
+
+    src = data_cfg.get("source", data_cfg) if hasattr(data_cfg, "get") else data_cfg
+    splits = load_source(src, body)
+    pool = splits.get("test") or next((v for v in splits.values() if v), [])
+    if not pool:
+        raise UserError("the data source gave no motion sequences for the synthetic scenes")
+
+    def fn(P: int, F: int, seed: int) -> list:
+        rng = np.random.default_rng(seed)
+        out = []
+        for k in rng.choice(len(pool), size=P, replace=len(pool) < P):
+            m = pool[int(k)]
+            if m.num_frames > F:
+                s = int(rng.integers(0, m.num_frames - F + 1))
+                m = m.slice(s, s + F)
+            out.append(m)
+        return out
+
+    return fn
+
+
+def _build(cfg: DictConfig, body_cfg: Any, data_cfg: Any, motion_fn: MotionFn | None) -> list[SceneRecord]:
+    from ..body import build_body_model
+
+    body = build_body_model(body_cfg)
+    name = cfg.name
+    if name == "synthetic":
+        from .synthetic import generate_synthetic
+
+        return generate_synthetic(cfg, body, motion_fn or default_motion_fn(data_cfg, body, cfg.fps))
+    if name == "3dpw":
+        from .pw3d import load_3dpw
+
+        return load_3dpw(cfg, body)
+    if name in ("h36m", "dynamic_h36m"):
+        from .h36m import load_h36m
+
+        return load_h36m(cfg, body, dynamic=name == "dynamic_h36m")
+    raise UserError(f"dataset.name={name!r}: choose synthetic, 3dpw, h36m or dynamic_h36m")
+
+
+def prepare_scenes(
+    cfg_dataset: Any, body_cfg: Any = None, data_cfg: Any = None, motion_fn: MotionFn | None = None,
+    force: bool = False,
+) -> Path:
+    """The folder of scene files for ``cfg_dataset`` (generating / converting them on first use)."""
+    cfg = _as_config(cfg_dataset)
+    if cfg.get("scene_dir"):
+        d = Path(cfg.scene_dir)
+        if not d.is_dir() or not any(d.glob("*.npz")):
+            raise MissingFileError(d, "dataset.scene_dir", "a folder of scene .npz files (or null to generate)")
+        return d
+    key = dataset_key(cfg, body_cfg, data_cfg)
+    out = Path(cfg.cache_dir) / "scenes" / f"{cfg.name}-{cfg.get('split', 'test')}-{key}"
+    index = out / "index.json"
+    if index.is_file() and not force:
+        return out
+    if out.exists():
+        shutil.rmtree(out)
+    t0 = time.perf_counter()
+    scenes = _build(cfg, body_cfg, data_cfg, motion_fn)
+    for sc in scenes:
+        save_scene(sc, out / f"{sc.name}.npz")
+    write_json_atomic(index, {"dataset": _plain(cfg), "body": _plain(body_cfg), "data": _plain(data_cfg),
+                              "sequences": [s.name for s in scenes], "key": key,
+                              "seconds": round(time.perf_counter() - t0, 3)})
+    log.info("wrote %d scenes to %s in %.1f s", len(scenes), out, time.perf_counter() - t0)
+    return out
+
+
+def load_dataset(cfg_dataset: Any, body_cfg: Any = None, data_cfg: Any = None, motion_fn: MotionFn | None = None
+                 ) -> list[SceneRecord]:
+    """Every scene record of the dataset, in the index's order."""
+    folder = prepare_scenes(cfg_dataset, body_cfg, data_cfg, motion_fn)
+    index = folder / "index.json"
+    if index.is_file():
+        names = json.loads(index.read_text())["sequences"]
+        return [load_scene(folder / f"{n}.npz") for n in names]
+    return [load_scene(p) for p in sorted(folder.glob("*.npz"))]

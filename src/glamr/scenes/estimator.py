@@ -1,0 +1,115 @@
+"""The simulated stage-2 estimator: camera-frame estimates and 2D keypoints from ground truth plus noise.
+
+On the frames where a person is visible it produces, from the GT camera-frame SMPL root (see
+:mod:`glamr.scenes.camera`), body pose and shape:
+
+- depth (scale): the camera-frame pelvis is scaled along its viewing ray by ``exp(d_t + e_t)`` where ``d_t``
+  is a slow Ornstein-Uhlenbeck drift (std ``depth_drift_std``, correlation time ``depth_drift_time`` s) and
+  ``e_t`` per-frame noise (std ``depth_noise_std``) — the monocular depth ambiguity: the projection barely
+  changes, the distance does; plus per-frame ``lateral_noise_std`` (m) in camera x and y;
+- root orientation ``R~ = exp(n) R~_gt`` with ``n ~ N(0, root_noise_deg^2)`` per axis; body pose likewise
+  per joint with ``pose_noise_deg``; betas + ``N(0, betas_noise_std^2)`` once per track;
+- ``est_trans`` such that the estimated pelvis is ``est_trans + rest_pelvis(est_betas)``;
+- 2D keypoints: projected GT joints + ``N(0, kp_noise_px^2)``, confidences uniform in ``[kp_conf_min, 1]``,
+  each joint dropped (confidence 0) with ``kp_drop_prob``, joints off the image or behind the camera 0.
+
+Invisible frames get zeros everywhere (estimates are valid where ``vis``). Presets: ``conf/estimator``
+(``clean``: no noise, ``realistic``, ``hard``). All randomness comes from the ``rng`` passed in.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.signal import lfilter
+
+from ..geometry import aa_to_matrix, matrix_to_aa, project
+
+__all__ = ["simulate_estimates", "ou_noise", "perturb_rotations"]
+
+
+def _get(cfg: Any, key: str) -> float:
+    return float(cfg[key] if isinstance(cfg, dict) else getattr(cfg, key))
+
+
+def ou_noise(T: int, std: float, tau_frames: float, rng: np.random.Generator) -> np.ndarray:
+    """Stationary Ornstein-Uhlenbeck sequence ``(T,)`` with standard deviation ``std``."""
+    if std <= 0 or T == 0:
+        return np.zeros(T)
+    a = float(np.exp(-1.0 / max(tau_frames, 1e-6)))
+    e = rng.normal(size=T) * std * np.sqrt(1 - a * a)
+    e[0] = rng.normal() * std
+    return lfilter([1.0], [1.0, -a], e)
+
+
+def perturb_rotations(aa: np.ndarray, std_deg: float, rng: np.random.Generator) -> np.ndarray:
+    """Left-multiply rotations ``(..., 3)`` aa by random rotations with per-axis std ``std_deg``."""
+    if std_deg <= 0:
+        return aa.copy()
+    n = rng.normal(size=aa.shape) * np.deg2rad(std_deg)
+    R = aa_to_matrix(torch.from_numpy(n.astype(np.float32))) @ aa_to_matrix(torch.from_numpy(aa.astype(np.float32)))
+    return matrix_to_aa(R).numpy()
+
+
+def simulate_estimates(
+    cam_root_orient: np.ndarray,
+    cam_trans: np.ndarray,
+    body_pose: np.ndarray,
+    betas: np.ndarray,
+    cam_joints: np.ndarray,
+    vis: np.ndarray,
+    K: np.ndarray,
+    image_size: tuple[int, int],
+    fps: float,
+    noise: Any,
+    rng: np.random.Generator,
+    body: torch.nn.Module,
+) -> dict[str, np.ndarray]:
+    """Simulated estimates of one track.
+
+    Args:
+        cam_root_orient: ``(T, 3)`` GT camera-frame root orientation R~ (aa).
+        cam_trans: ``(T, 3)`` GT camera-frame SMPL translation T~.
+        body_pose: ``(T, 23, 3)`` GT body pose (aa); betas ``(K,)`` GT shape.
+        cam_joints: ``(T, 24, 3)`` GT joints in the camera frame.
+        vis: ``(T,)`` bool visibility.
+        K: ``(3, 3)`` intrinsics; image_size (w, h).
+        noise: an :class:`glamr.config.dataset.EstimatorConfig` (or mapping with its keys).
+    Returns:
+        dict with ``est_body_pose (T, 23, 3)``, ``est_root_orient (T, 3)``, ``est_trans (T, 3)``,
+        ``est_betas (K,)``, ``kp2d (T, 24, 3)`` — float32, zeros on invisible frames.
+    """
+    T = cam_trans.shape[0]
+    vis = np.asarray(vis, dtype=bool)
+    est_betas = betas + rng.normal(size=betas.shape) * _get(noise, "betas_noise_std")
+    with torch.no_grad():
+        j0_gt = body.rest_joints(torch.as_tensor(betas, dtype=torch.float32))[0].double().numpy()
+        j0_est = body.rest_joints(torch.as_tensor(est_betas, dtype=torch.float32))[0].double().numpy()
+    pelvis = cam_trans.astype(np.float64) + j0_gt
+    log_s = ou_noise(T, _get(noise, "depth_drift_std"), _get(noise, "depth_drift_time") * fps, rng)
+    log_s = log_s + rng.normal(size=T) * _get(noise, "depth_noise_std")
+    pelvis_est = pelvis * np.exp(log_s)[:, None]
+    pelvis_est[:, :2] += rng.normal(size=(T, 2)) * _get(noise, "lateral_noise_std")
+    est_trans = pelvis_est - j0_est
+    est_root = perturb_rotations(cam_root_orient.astype(np.float64), _get(noise, "root_noise_deg"), rng)
+    est_pose = perturb_rotations(body_pose.astype(np.float64), _get(noise, "pose_noise_deg"), rng)
+
+    uv = project(torch.as_tensor(cam_joints, dtype=torch.float64), torch.as_tensor(K, dtype=torch.float64)).numpy()
+    uv = uv + rng.normal(size=uv.shape) * _get(noise, "kp_noise_px")
+    cmin = _get(noise, "kp_conf_min")
+    conf = rng.uniform(cmin, 1.0, size=uv.shape[:2]) if cmin < 1.0 else np.ones(uv.shape[:2])
+    conf[rng.random(size=conf.shape) < _get(noise, "kp_drop_prob")] = 0.0
+    w, h = image_size
+    on_image = (cam_joints[..., 2] > 0.1) & (uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0) & (uv[..., 1] < h)
+    conf = np.where(on_image, conf, 0.0)
+    kp2d = np.concatenate([uv, conf[..., None]], axis=-1)
+
+    m = vis[:, None]
+    return {
+        "est_body_pose": np.where(m[..., None], est_pose, 0.0).astype(np.float32),
+        "est_root_orient": np.where(m, est_root, 0.0).astype(np.float32),
+        "est_trans": np.where(m, est_trans, 0.0).astype(np.float32),
+        "est_betas": est_betas.astype(np.float32),
+        "kp2d": np.where(m[..., None], kp2d, 0.0).astype(np.float32),
+    }
