@@ -1,0 +1,200 @@
+"""Motion sources behind one loader: ``load_source(cfg, body) -> {split: [MotionSequence]}``.
+
+``cfg`` is a ``data`` config (``source: synthetic | amass | bvh`` plus that source's keys). Bad files are
+skipped with one warning each naming the file and the key; the :class:`LoadReport` counts them, and a
+source that yields no valid sequence raises :class:`~glamr.utils.errors.UserError`.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+from tqdm.auto import tqdm
+
+from ..utils.errors import MissingFileError, UserError
+from .amass import AMASS_TEST_SUBSETS, BadFile, amass_split, find_amass_files, read_amass_npz, stable_fraction
+from .record import MotionSequence
+from .resample import CANONICAL_FPS, resample_sequence, split_finite, torch_threads
+
+log = logging.getLogger(__name__)
+
+__all__ = ["LoadReport", "load_source", "source_files", "SPLITS", "SOURCES"]
+
+SPLITS = ("train", "val", "test")
+SOURCES = ("synthetic", "amass", "bvh")
+
+
+@dataclass
+class LoadReport:
+    """What a load read and skipped."""
+
+    files: int = 0
+    skipped: list[tuple[str, str]] = field(default_factory=list)  # (file, reason)
+
+    def skip(self, path: Any, key: str, why: str) -> None:
+        msg = f"{path}: {('key ' + repr(key) + ': ') if key else ''}{why}; skipped"
+        log.warning(msg)
+        import warnings
+
+        warnings.warn(msg, RuntimeWarning, stacklevel=3)
+        self.skipped.append((str(path), f"{key}: {why}" if key else why))
+
+
+def _get(cfg: Any, key: str, default: Any = None) -> Any:
+    if hasattr(cfg, "get"):
+        return cfg.get(key, default)
+    return getattr(cfg, key, default)
+
+
+def _root(cfg: Any, what: str) -> Path:
+    root = _get(cfg, "root")
+    if root in (None, "", "???"):
+        raise UserError(f"data.root is not set: set data.root=... to {what}")
+    p = Path(str(root)).expanduser()
+    if not p.is_dir():
+        raise MissingFileError(p, "data.root", what)
+    return p
+
+
+def source_files(cfg: Any) -> list[Path]:
+    """The files a source reads (empty for ``synthetic``), for cache fingerprints."""
+    source = _get(cfg, "source")
+    if source == "amass":
+        return find_amass_files(_root(cfg, "a folder of AMASS .npz files"))
+    if source == "bvh":
+        return sorted(_root(cfg, "a folder of .bvh files").rglob("*.bvh"))
+    return []
+
+
+def _holdout(names: list[str], fractions: dict[str, float]) -> dict[str, str]:
+    """Stable assignment of names to hold-out splits: ``ceil(f * N)`` each (>= 1 when f > 0 and N >= 3)."""
+    order = sorted(names, key=lambda n: (stable_fraction(n), n))
+    out, i = {}, 0
+    for split, f in fractions.items():
+        k = math.ceil(f * len(names)) if f > 0 else 0
+        if f > 0 and len(names) >= 3:
+            k = max(k, 1)
+        k = min(k, max(len(names) - i - 1, 0))
+        for n in order[i:i + k]:
+            out[n] = split
+        i += k
+    return out
+
+
+def load_source(cfg: Any, body: torch.nn.Module, report: LoadReport | None = None,
+                progress: bool = True) -> dict[str, list[MotionSequence]]:
+    """All sequences of a source by split (``train``, ``val``, ``test``), at ``cfg.target_fps`` (30)."""
+    report = report if report is not None else LoadReport()
+    source = _get(cfg, "source")
+    loaders: dict[str, Callable[..., dict[str, list[MotionSequence]]]] = {
+        "synthetic": _load_synthetic, "amass": _load_amass, "bvh": _load_bvh}
+    if source not in loaders:
+        raise UserError(f"data.source={source!r}: choose one of {', '.join(SOURCES)}")
+    with torch_threads(1):
+        splits = loaders[source](cfg, body, report, progress)
+    total = sum(len(v) for v in splits.values())
+    if report.skipped:
+        log.warning("%s: %d of %d file(s) skipped (see the warnings above)", source, len(report.skipped), report.files)
+    if total == 0:
+        raise UserError(f"data={source}: no valid motion sequence"
+                        + (f" in {_get(cfg, 'root')} ({report.files} file(s) read, {len(report.skipped)} skipped)"
+                           if source != "synthetic" else "")
+                        + ": check data.root and the warnings above")
+    log.info("%s: %s", source, ", ".join(f"{k} {len(v)} sequences" for k, v in splits.items()))
+    return splits
+
+
+def _load_synthetic(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: bool) -> dict[str, list]:
+    from .synthetic import generate_motion
+
+    n = int(_get(cfg, "num_sequences", 64))
+    frames = _get(cfg, "num_frames", 300)
+    frames = int(frames) if isinstance(frames, (int, float, str)) else tuple(int(x) for x in frames)
+    seed = int(_get(cfg, "seed", 0))
+    n_test = math.ceil(float(_get(cfg, "test_fraction", 0.1)) * n)
+    n_val = math.ceil(float(_get(cfg, "val_fraction", 0.1)) * n)
+    n_train = max(n - n_val - n_test, 1)
+    seqs = []
+    for i in tqdm(range(n_train + n_val + n_test), desc="synthetic", disable=not progress, leave=False):
+        seqs += generate_motion(1, frames, seed=seed, body=body, start_index=i)
+    fps = float(_get(cfg, "target_fps", CANONICAL_FPS))
+    seqs = [resample_sequence(s, fps) for s in seqs]
+    return {"train": seqs[:n_train], "val": seqs[n_train:n_train + n_val], "test": seqs[n_train + n_val:]}
+
+
+def _load_amass(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: bool) -> dict[str, list]:
+    root = _root(cfg, "a folder of AMASS .npz files (<root>/<Subset>/<subject>/<seq>_poses.npz)")
+    files = find_amass_files(root)
+    report.files = len(files)
+    if not files:
+        raise UserError(f"{root}: no .npz file found: set data.root=... to a folder of AMASS .npz files")
+    test_subsets = list(_get(cfg, "test_subsets", AMASS_TEST_SUBSETS) or [])
+    val_subsets = list(_get(cfg, "val_subsets", []) or [])
+    val_fraction = float(_get(cfg, "val_fraction", 0.05))
+    fps = float(_get(cfg, "target_fps", CANONICAL_FPS))
+    up_axis = str(_get(cfg, "up_axis", "z"))
+    out: dict[str, list[MotionSequence]] = {s: [] for s in SPLITS}
+    for path in tqdm(files, desc="amass", disable=not progress, leave=False):
+        rel = path.relative_to(root)
+        name = rel.with_suffix("").as_posix()
+        try:
+            pieces = read_amass_npz(path, name, fps)
+        except BadFile as e:
+            report.skip(e.path, e.key, e.why)
+            continue
+        if up_axis == "y":
+            from .bvh import Y_UP_TO_Z_UP
+            from .resample import rotate_world
+
+            rest0 = body.rest_joints(None if not body.num_betas else torch.zeros(body.num_betas))[..., 0, :]
+            pieces = [rotate_world(p, Y_UP_TO_Z_UP, rest0.double().numpy()) for p in pieces]
+        out[amass_split(rel, test_subsets, val_subsets, val_fraction)].extend(pieces)
+    if not out["val"] and val_fraction > 0 and len(out["train"]) >= 2:  # tiny roots: hold one out
+        out["val"].append(out["train"].pop(min(range(len(out["train"])),
+                                                key=lambda i: stable_fraction(out["train"][i].name))))
+    return out
+
+
+def _load_bvh(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: bool) -> dict[str, list]:
+    from .bvh import load_bvh
+
+    root = _root(cfg, "a folder of .bvh files (e.g. from the CMU motion capture database)")
+    files = sorted(root.rglob("*.bvh"))
+    report.files = len(files)
+    if not files:
+        raise UserError(f"{root}: no .bvh file found: set data.root=... to a folder of .bvh files")
+    fps = float(_get(cfg, "target_fps", CANONICAL_FPS))
+    seqs = []
+    for path in tqdm(files, desc="bvh", disable=not progress, leave=False):
+        name = path.relative_to(root).with_suffix("").as_posix()
+        try:
+            seq = load_bvh(path, body, joint_map=_plain(_get(cfg, "joint_map", "auto")),
+                           unit_scale=_get(cfg, "unit_scale", "auto"), up_axis=str(_get(cfg, "up_axis", "y")),
+                           fps_override=_plain(_get(cfg, "fps_override")), name=name)
+        except (ValueError, OSError, UnicodeError) as e:
+            report.skip(path, "", str(e).replace(f"{path}: ", ""))
+            continue
+        for piece in split_finite(seq):
+            seqs.append(resample_sequence(piece, fps))
+    assign = _holdout(sorted({s.name.split("#")[0] for s in seqs}), {"test": float(_get(cfg, "test_fraction", 0.1)),
+                                               "val": float(_get(cfg, "val_fraction", 0.1))})
+    out: dict[str, list[MotionSequence]] = {s: [] for s in SPLITS}
+    for s in seqs:
+        out[assign.get(s.name.split("#")[0], "train")].append(s)
+    return out
+
+
+def _plain(x: Any) -> Any:
+    """OmegaConf containers -> plain Python (joint maps, fps overrides)."""
+    try:
+        from omegaconf import DictConfig, ListConfig, OmegaConf
+
+        if isinstance(x, (DictConfig, ListConfig)):
+            return OmegaConf.to_container(x, resolve=True)
+    except ImportError:  # pragma: no cover
+        pass
+    return x
