@@ -46,7 +46,7 @@ from .alignment import align, procrustes_align, similarity_transform
 __all__ = [
     "root_centre", "subset_mask", "mpjpe", "pa_mpjpe", "accel_error", "g_mpjpe", "w_mpjpe", "wa_mpjpe", "rte",
     "jitter", "foot_sliding", "relative_errors", "camera_errors", "geodesic_deg", "best_of_n",
-    "MeanMetric", "MPJPE", "PAMPJPE", "AccelError", "GMPJPE", "WMPJPE", "WAMPJPE", "RTE", "Jitter",
+    "MeanMetric", "MPJPE", "PAMPJPE", "AccelError", "GMPJPE", "GPVE", "g_points_error", "WMPJPE", "WAMPJPE", "RTE", "Jitter",
     "FootSliding", "RelativeTranslationError", "RelativeRotationError", "CameraATE", "CameraRotationError",
     "BestOfN",
 ]
@@ -78,25 +78,29 @@ def subset_mask(vis: torch.Tensor | None, subset: str, shape: tuple[int, ...], d
     raise ValueError(f"subset must be all, visible or occluded, got {subset!r}")
 
 
-def mpjpe(pred: torch.Tensor, gt: torch.Tensor, root_centred: bool = True) -> torch.Tensor:
-    """Per-frame MPJPE ``(...)`` mm of joints ``(..., J, 3)``."""
+def _sel(j: torch.Tensor, idx) -> torch.Tensor:
+    return j if idx is None else j[..., list(idx), :]
+
+
+def mpjpe(pred: torch.Tensor, gt: torch.Tensor, root_centred: bool = True, idx=None) -> torch.Tensor:
+    """Per-frame MPJPE ``(...)`` mm of joints ``(..., J, 3)``; ``idx`` picks the evaluated joints after centring."""
     if root_centred:
         pred, gt = root_centre(pred), root_centre(gt)
-    return _joint_err(pred, gt)
+    return _joint_err(_sel(pred, idx), _sel(gt, idx))
 
 
-def pa_mpjpe(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+def pa_mpjpe(pred: torch.Tensor, gt: torch.Tensor, idx=None) -> torch.Tensor:
     """Per-frame PA-MPJPE ``(...)`` mm: similarity Procrustes of root-centred joints, each frame alone."""
-    p, g = root_centre(pred), root_centre(gt)
+    p, g = _sel(root_centre(pred), idx), _sel(root_centre(gt), idx)
     return _joint_err(procrustes_align(p, g), g)
 
 
-def accel_error(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+def accel_error(pred: torch.Tensor, gt: torch.Tensor, idx=None) -> torch.Tensor:
     """Acceleration error ``(..., T-2)`` mm/frame^2 of root-centred joints ``(..., T, J, 3)``.
 
     Entry ``k`` belongs to frame ``k + 1`` (the centre of the second difference).
     """
-    p, g = root_centre(pred), root_centre(gt)
+    p, g = _sel(root_centre(pred), idx), _sel(root_centre(gt), idx)
     ap = p[..., 2:, :, :] - 2 * p[..., 1:-1, :, :] + p[..., :-2, :, :]
     ag = g[..., 2:, :, :] - 2 * g[..., 1:-1, :, :] + g[..., :-2, :, :]
     return _joint_err(ap, ag)
@@ -112,7 +116,7 @@ def _to_heading(j: torch.Tensor, R: torch.Tensor, window: int) -> torch.Tensor:
 
 
 def g_mpjpe(
-    pred: torch.Tensor, gt: torch.Tensor, pred_R: torch.Tensor, gt_R: torch.Tensor, window: int = 250
+    pred: torch.Tensor, gt: torch.Tensor, pred_R: torch.Tensor, gt_R: torch.Tensor, window: int = 250, idx=None
 ) -> torch.Tensor:
     """GLAMR's G-MPJPE per frame ``(..., T)`` mm (also G-PVE when given vertices instead of joints).
 
@@ -120,7 +124,7 @@ def g_mpjpe(
     vertices pass ``torch.cat([pelvis[..., None, :], verts], -2)`` and drop the first error — or use
     :func:`g_points_error`). ``pred_R``/``gt_R`` ``(..., T, 3, 3)`` root orientations (body -> world).
     """
-    return _joint_err(_to_heading(pred, pred_R, window), _to_heading(gt, gt_R, window))
+    return _joint_err(_sel(_to_heading(pred, pred_R, window), idx), _sel(_to_heading(gt, gt_R, window), idx))
 
 
 def g_points_error(
@@ -262,8 +266,9 @@ class MeanMetric(Metric):
 
 
 class _FrameMetric(MeanMetric):
-    def __init__(self, subset: str = "all", **kwargs) -> None:
+    def __init__(self, subset: str = "all", joints: tuple[int, ...] | None = None, **kwargs) -> None:
         super().__init__(**kwargs)
+        self.joints = None if joints is None else tuple(joints)
         if subset not in ("all", "visible", "occluded"):
             raise ValueError(f"subset must be all, visible or occluded, got {subset!r}")
         self.subset = subset
@@ -275,25 +280,34 @@ class _FrameMetric(MeanMetric):
         return err[m]
 
 
+    def _frames(self, pred, gt, vis, valid):
+        """Select the frames first (cheaper than computing every frame and masking)."""
+        m = subset_mask(vis, self.subset, tuple(pred.shape[:-2]), pred.device)
+        if valid is not None:
+            m = m & valid.bool()
+        return pred[m], gt[m]
+
+
 class MPJPE(_FrameMetric):
     """MPJPE (mm) over ``subset`` frames; ``update(pred, gt, vis=None, valid=None)`` with ``(..., T, J, 3)``."""
 
     def values(self, pred, gt, vis=None, valid=None):
-        return self._masked(mpjpe(pred, gt), vis, valid)
+        return mpjpe(*self._frames(pred, gt, vis, valid), idx=self.joints)
 
 
 class PAMPJPE(_FrameMetric):
     """PA-MPJPE (mm) over ``subset`` frames."""
 
     def values(self, pred, gt, vis=None, valid=None):
-        return self._masked(pa_mpjpe(pred, gt), vis, valid)
+        p, g = self._frames(pred, gt, vis, valid)
+        return pa_mpjpe(p, g, idx=self.joints) if p.shape[0] else p.new_zeros(0)
 
 
 class AccelError(_FrameMetric):
     """Acceleration error (mm/frame^2); ``update(pred, gt, vis=None, valid=None)`` with ``(T, J, 3)``."""
 
     def values(self, pred, gt, vis=None, valid=None):
-        err = accel_error(pred, gt)
+        err = accel_error(pred, gt, idx=self.joints)
         m = torch.ones_like(err, dtype=torch.bool)
         if valid is not None:  # all three frames of a second difference must be valid
             v = valid.bool()
@@ -305,30 +319,42 @@ class AccelError(_FrameMetric):
 class GMPJPE(_FrameMetric):
     """GLAMR G-MPJPE (mm); ``update(pred, gt, pred_R, gt_R, vis=None)`` with world joints ``(T, J, 3)``."""
 
-    def __init__(self, window: int = 250, subset: str = "all", **kwargs) -> None:
-        super().__init__(subset=subset, **kwargs)
+    def __init__(self, window: int = 250, subset: str = "all", joints: tuple[int, ...] | None = None, **kwargs) -> None:
+        super().__init__(subset=subset, joints=joints, **kwargs)
         self.window = int(window)
 
     def values(self, pred, gt, pred_R, gt_R, vis=None, valid=None):
-        return self._masked(g_mpjpe(pred, gt, pred_R, gt_R, self.window), vis, valid)
+        return self._masked(g_mpjpe(pred, gt, pred_R, gt_R, self.window, idx=self.joints), vis, valid)
+
+
+class GPVE(MeanMetric):
+    """GLAMR G-PVE (mm); ``update(pred_verts, gt_verts, pred_root, gt_root, pred_R, gt_R)`` (see :func:`g_points_error`)."""
+
+    def __init__(self, window: int = 250, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.window = int(window)
+
+    def values(self, pred_verts, gt_verts, pred_root, gt_root, pred_R, gt_R):
+        return g_points_error(pred_verts, gt_verts, pred_root, gt_root, pred_R, gt_R, self.window)
 
 
 class WMPJPE(MeanMetric):
     """WHAM W-MPJPE100 (mm); ``update(pred, gt)`` with world joints ``(T, J, 3)``."""
 
-    def __init__(self, chunk: int = 100, **kwargs) -> None:
+    def __init__(self, chunk: int = 100, joints: tuple[int, ...] | None = None, **kwargs) -> None:
         super().__init__(**kwargs)
         self.chunk = int(chunk)
+        self.joints = None if joints is None else tuple(joints)
 
     def values(self, pred, gt):
-        return w_mpjpe(pred, gt, self.chunk)
+        return w_mpjpe(_sel(pred, self.joints), _sel(gt, self.joints), self.chunk)
 
 
 class WAMPJPE(WMPJPE):
     """WHAM WA-MPJPE100 (mm)."""
 
     def values(self, pred, gt):
-        return wa_mpjpe(pred, gt, self.chunk)
+        return wa_mpjpe(_sel(pred, self.joints), _sel(gt, self.joints), self.chunk)
 
 
 class RTE(MeanMetric):
@@ -395,12 +421,13 @@ class BestOfN(MeanMetric):
     frames of ``subset`` (default occluded), minimum over samples.
     """
 
-    def __init__(self, subset: str = "occluded", **kwargs) -> None:
+    def __init__(self, subset: str = "occluded", joints: tuple[int, ...] | None = None, **kwargs) -> None:
         super().__init__(**kwargs)
         self.subset = subset
+        self.joints = None if joints is None else tuple(joints)
 
     def values(self, samples, gt, vis=None):
-        err = pa_mpjpe(samples, gt.expand_as(samples))
+        err = pa_mpjpe(samples, gt.expand_as(samples), idx=self.joints)
         m = subset_mask(vis, self.subset, tuple(err.shape[-1:]), err.device)
         v = best_of_n(err, m)
         return v.reshape(1)

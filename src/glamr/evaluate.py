@@ -1,0 +1,66 @@
+"""Evaluation entry point: ``python evaluate.py dataset=<name> results=<folder>``.
+
+Loads (generating or converting on first use) the dataset's scene records, evaluates every method folder
+of ``results`` (``<results>/<method>/<sequence>.npz``, see :mod:`glamr.eval.results`) with the dataset's
+metric groups, and writes ``metrics.md`` and ``metrics.json`` (into ``output`` or the results folder).
+Returns the first method's headline metric (G-MPJPE, else PA-MPJPE, else the first one) for sweepers.
+"""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from .config import config_dir, register_configs
+from .utils.errors import MissingFileError, report_user_errors
+
+log = logging.getLogger(__name__)
+
+register_configs()
+
+
+def evaluate(cfg: DictConfig) -> dict:
+    from .body import build_body_model
+    from .eval.report import evaluate_results, write_report
+    from .eval.results import list_methods
+    from .scenes.datasets import load_dataset
+
+    results = Path(str(cfg.results))
+    if not results.is_dir() or not list_methods(results):
+        raise MissingFileError(results, "results",
+                               "a folder of <method>/<sequence>.npz result files (see glamr.eval.results)")
+    scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    body = build_body_model(cfg.body)
+    report = evaluate_results(scenes, results, groups=list(cfg.dataset.metrics), eval_cfg=cfg.get("eval"),
+                              joints=str(cfg.dataset.eval_joints), body=body,
+                              methods=list(cfg.eval.methods) if cfg.eval.get("methods") else None)
+    report["dataset"] = str(cfg.dataset.name)
+    out = Path(str(cfg.output)) if cfg.get("output") else results
+    md, js = write_report(report, out, title=f"Evaluation on {cfg.dataset.name}")
+    log.info("wrote %s and %s", md, js)
+    print(md.read_text())
+    return report
+
+
+@report_user_errors
+def run(cfg: DictConfig) -> float | None:
+    report = evaluate(cfg)
+    methods = list(report["methods"])
+    if not methods:
+        return None
+    summary = report["methods"][methods[0]]["summary"]
+    for key in ("G-MPJPE", "PA-MPJPE", *summary):
+        if summary.get(key) is not None:
+            return float(summary[key])
+    return None
+
+
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="evaluate")
+def main(cfg: DictConfig) -> float | None:
+    return run(cfg)
+
+
+if __name__ == "__main__":
+    main()
