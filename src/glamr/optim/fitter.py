@@ -28,6 +28,9 @@ __all__ = ["FitInputs", "Stage", "FitResult", "GlobalFitter", "LOSS_TERMS", "SPH
 
 LOSS_TERMS = ("l2d", "traj", "reg", "cam", "pen")
 
+#: step scale of the trajectory offsets (dx, dy, z, dphi, eta) relative to the stage's learning rate
+PSI_STEP_SCALE = (0.05, 0.05, 1.0, 0.02, 1.0)
+
 #: body-volume sphere radius (m) per SMPL joint; bone midpoints take the mean of their two ends
 SPHERE_RADII = (0.12, 0.09, 0.09, 0.12, 0.06, 0.06, 0.13, 0.05, 0.05, 0.13, 0.05, 0.05,
                 0.06, 0.07, 0.07, 0.10, 0.06, 0.06, 0.05, 0.05, 0.04, 0.04, 0.04, 0.04)
@@ -108,6 +111,7 @@ class GlobalFitter:
         robust_sigma: float = 100.0,
         cam_smooth_order: int = 1,
         traj_rot_weight: float = 1.0,
+        psi_step_scale: Iterable[float] = PSI_STEP_SCALE,
         progress: bool = True,
     ) -> None:
         self.x = inputs
@@ -117,6 +121,10 @@ class GlobalFitter:
         self.traj_rot_weight = float(traj_rot_weight)
         self.progress = progress
         dtype = inputs.psi_hat.dtype
+        # d_psi = theta * scale: Adam moves every theta by ~lr per step, and dx, dy, dphi are summed over
+        # time, so their steps are scaled down to keep the accumulated trajectory change per step bounded
+        sc = tuple(float(v) for v in psi_step_scale)
+        self.psi_scale = inputs.psi_hat.new_tensor([sc[0], sc[1], sc[2], sc[3]] + [sc[4]] * 6)
         self.d_psi = torch.zeros_like(inputs.psi_hat, requires_grad=True)
         self.cam_r6 = matrix_to_rot6d(inputs.T_c2w_init[:, :3, :3]).clone().requires_grad_(True)
         self.cam_pos = inputs.T_c2w_init[:, :3, 3].clone().requires_grad_(True)
@@ -130,7 +138,7 @@ class GlobalFitter:
 
     # -- forward model ---------------------------------------------------------------------------------
     def psi(self) -> torch.Tensor:
-        return self.x.psi_hat + self.d_psi * self._exists_f
+        return self.x.psi_hat + self.d_psi * self.psi_scale * self._exists_f
 
     def T_c2w(self) -> torch.Tensor:
         return make_transform(rot6d_to_matrix(self.cam_r6), self.cam_pos)
@@ -205,10 +213,10 @@ class GlobalFitter:
                 good = self._snapshot()
                 total.backward()
                 opt.step()
-                vals = {k: float(v) for k, v in weighted.items()}
+                vals = {k: float(v.detach()) for k, v in weighted.items()}
                 for k in LOSS_TERMS:
                     curves[k].append(vals.get(k, 0.0))
-                curves["total"].append(float(total))
+                curves["total"].append(float(total.detach()))
                 if bar is not None:
                     bar.update(1)
                     if it % 20 == 0 or it == stage.iters - 1:

@@ -115,15 +115,19 @@ def penetration_loss(
     if P < 2:
         return w_joints.new_zeros(())
     ii, jj = torch.triu_indices(P, P, offset=1, device=w_joints.device)
-    a, b = w_joints[ii], w_joints[jj]  # (Q, F, N, 3)
     both = exists[ii] & exists[jj]  # (Q, F)
-    rr = radii[:, None] + radii[None, :]
-    # cheap reject: pelvis distance over 2.5 m cannot overlap
-    near = (a[..., 0, :] - b[..., 0, :]).norm(dim=-1) < 2.5
-    mask = both & near
-    if not bool(mask.any()):
+    with torch.no_grad():
+        # broad phase: bounding sphere of each body around its first centre (the pelvis)
+        centre = w_joints[..., 0, :]
+        reach = ((w_joints - centre[..., None, :]).norm(dim=-1) + radii).amax(-1)  # (P, F)
+        near = (centre[ii] - centre[jj]).norm(dim=-1) < reach[ii] + reach[jj]
+        q, f = torch.nonzero(both & near, as_tuple=True)
+    if q.numel() == 0:
         return w_joints.new_zeros(())
-    a, b = a[mask], b[mask]  # (M, N, 3)
-    d = torch.cdist(a, b)
-    over = torch.relu(rr - d).square().sum((-1, -2))
-    return over.sum() / both.sum().clamp(min=1)
+    rr = radii[:, None] + radii[None, :]
+    total = w_joints.new_zeros(())
+    for s in range(0, q.numel(), chunk):  # narrow phase in chunks of candidate (pair, frame)s
+        qs, fs = q[s:s + chunk], f[s:s + chunk]
+        d = torch.cdist(w_joints[ii[qs], fs], w_joints[jj[qs], fs])
+        total = total + torch.relu(rr - d).square().sum()
+    return total / both.sum().clamp(min=1)

@@ -1,0 +1,8 @@
+# No motion infiller: slerp between visible frames, then the full method
+defaults:
+  - method_schema
+  - _self_
+infill: slerp
+trajectory: predictor
+camera: eq1
+optimize: true

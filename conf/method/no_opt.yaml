@@ -1,0 +1,8 @@
+# No global optimization: predicted trajectories and the Eq. 1 camera only
+defaults:
+  - method_schema
+  - _self_
+infill: model
+trajectory: predictor
+camera: eq1
+optimize: false

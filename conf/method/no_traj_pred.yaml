@@ -1,0 +1,8 @@
+# No trajectory predictor: the static-camera trajectory is the prior, then optimization
+defaults:
+  - method_schema
+  - _self_
+infill: model
+trajectory: camera
+camera: eq1
+optimize: true

@@ -1,0 +1,16 @@
+# A short schedule for smoke tests and quick looks (same weights, 10% of the iterations).
+defaults:
+  - default
+  - _self_
+name: fast
+stages:
+  - name: warmup
+    vars: [traj, camera]
+    lr: 1.0e-2
+    iters: 20
+    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 1.0e5}
+  - name: main
+    vars: [traj, camera]
+    lr: 1.0e-3
+    iters: 50
+    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 1.0e5}

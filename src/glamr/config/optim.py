@@ -1,0 +1,53 @@
+"""Schemas of the ``optim`` group (global-optimization stages) and the ``method`` group (baselines)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List
+
+from . import store
+
+
+@dataclass
+class LossWeights:
+    """(lambda_2D, lambda_traj, lambda_reg, lambda_cam, lambda_pen); 0 switches a term off."""
+
+    l2d: float = 1.0
+    traj: float = 1e5
+    reg: float = 100.0
+    cam: float = 1e4
+    pen: float = 1e5
+
+
+@dataclass
+class StageConfig:
+    name: str = "main"
+    vars: List[str] = field(default_factory=lambda: ["traj", "camera"])
+    lr: float = 1e-3
+    iters: int = 500
+    weights: LossWeights = field(default_factory=LossWeights)
+
+
+@dataclass
+class OptimConfig:
+    name: str = "default"
+    # w_psi for (dx, dy, z, dphi, eta)
+    psi_weights: List[float] = field(default_factory=lambda: [3.0, 10.0, 10000.0, 5.0, 10000.0])
+    # Adam step scale of the trajectory offsets per component, relative to the stage lr
+    psi_step_scale: List[float] = field(default_factory=lambda: [0.05, 0.05, 1.0, 0.02, 1.0])
+    robust_sigma: float = 100.0  # pixels, Geman-McClure scale of the reprojection term
+    cam_smooth_order: int = 1  # 1: penalise camera velocity, 2: acceleration
+    traj_rot_weight: float = 1.0  # rotation vs translation inside L_traj
+    stages: List[StageConfig] = field(default_factory=list)
+
+
+@dataclass
+class MethodConfig:
+    infill: str = "model"  # model | slerp
+    trajectory: str = "predictor"  # predictor | camera
+    camera: str = "eq1"  # eq1 | static
+    optimize: bool = True
+
+
+def register() -> None:
+    store("optim", "optim_schema", OptimConfig)
+    store("method", "method_schema", MethodConfig)

@@ -1,0 +1,348 @@
+"""Per-sequence pipeline: scene record -> infilled motion + predicted trajectories -> camera init -> fit.
+
+A *method* config picks each stage, so the full method and every baseline run through the same code:
+
+    infill:     model | slerp            (the motion infiller, or slerp between visible frames)
+    trajectory: predictor | camera       (the trajectory predictor, or the static-camera trajectory)
+    camera:     eq1 | static             (Eq. 1 from the people, or one level camera that never moves)
+    optimize:   true | false             (run the staged global optimization)
+
+``glamr``: model / predictor / eq1 / true. ``no_opt``: the same without optimization. ``no_infiller``:
+slerp. ``no_traj_pred``: camera trajectory + optimization. ``cam_only``: slerp / camera / static / false.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+
+from ..body import BodyModel
+from ..eval.results import ResultRecord
+from ..geometry import (
+    aa_to_matrix,
+    ego_to_global,
+    global_to_ego,
+    make_transform,
+    matrix_to_aa,
+)
+from ..models.baselines import slerp_infill
+from ..scenes.record import PersonTrack, SceneRecord
+from .camera_init import implied_cameras, init_cameras, placement_to_reference, pose_matrix
+from .fitter import FitInputs, GlobalFitter, Stage
+
+log = logging.getLogger(__name__)
+
+__all__ = ["MethodSpec", "PersonPrep", "prepare_person", "optimize_scene", "static_camera", "interpolate_track"]
+
+
+@dataclass
+class MethodSpec:
+    name: str
+    infill: str = "model"
+    trajectory: str = "predictor"
+    camera: str = "eq1"
+    optimize: bool = True
+
+    @classmethod
+    def from_config(cls, name: str, c: Mapping[str, Any]) -> "MethodSpec":
+        spec = cls(name=name, infill=str(c.get("infill", "model")), trajectory=str(c.get("trajectory", "predictor")),
+                   camera=str(c.get("camera", "eq1")), optimize=bool(c.get("optimize", True)))
+        for key, allowed in (("infill", ("model", "slerp")), ("trajectory", ("predictor", "camera")),
+                             ("camera", ("eq1", "static"))):
+            if getattr(spec, key) not in allowed:
+                raise ValueError(f"methods.{name}.{key}={getattr(spec, key)!r}: choose one of {list(allowed)}")
+        return spec
+
+
+@dataclass
+class PersonPrep:
+    """One person's inputs over its track (T frames): numpy float32 unless noted."""
+
+    index: int
+    frames: np.ndarray  # (T,) global frame indices
+    vis: np.ndarray  # (T,) bool
+    body_pose: np.ndarray  # (T, 23, 3) complete (infilled) body pose
+    betas: np.ndarray  # (K,)
+    c_R: np.ndarray  # (T, 3, 3) estimated camera-frame root orientation (valid where vis)
+    c_pelvis: np.ndarray  # (T, 3) estimated camera-frame pelvis
+    kp2d: np.ndarray  # (T, 24, 3)
+    j0: np.ndarray  # (3,) rest pelvis
+    body_joints: np.ndarray  # (T, 24, 3) root-relative joints (identity root orientation)
+    psi_hat: np.ndarray | None = None  # (T, 10) predicted egocentric trajectory (starts at the origin)
+    samples_body_pose: np.ndarray | None = None  # (S, T, 23, 3)
+
+
+def interpolate_track(x: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
+    """Linear interpolation of ``x`` ``(T, D)`` over frames where ``vis`` is false (ends held)."""
+    T = x.shape[0]
+    idx = torch.arange(T, dtype=x.dtype)
+    v = torch.nonzero(vis).squeeze(-1)
+    if v.numel() == 0:
+        return x.clone()
+    out = x.clone()
+    xs = idx[v]
+    pos = torch.searchsorted(xs.contiguous(), idx.contiguous()).clamp(1, max(v.numel() - 1, 1))
+    if v.numel() == 1:
+        return x[v].expand(T, *x.shape[1:]).clone()
+    lo, hi = pos - 1, pos
+    w = ((idx - xs[lo]) / (xs[hi] - xs[lo]).clamp(min=1e-9)).clamp(0.0, 1.0)
+    interp = x[v[lo]] * (1 - w)[:, None] + x[v[hi]] * w[:, None]
+    out[~vis] = interp[~vis]
+    return out
+
+
+def _dtype() -> torch.dtype:
+    return torch.float32
+
+
+def prepare_person(i: int, p: PersonTrack, body: BodyModel, spec: MethodSpec, infiller: Any = None,
+                   traj_pred: Any = None, num_samples: int = 0, seed: int = 0) -> PersonPrep:
+    """Infill and (optionally) predict one person's track."""
+    dt = _dtype()
+    vis = torch.as_tensor(p.vis, dtype=torch.bool)
+    pose = torch.as_tensor(np.nan_to_num(p.est_body_pose), dtype=dt)
+    betas = torch.as_tensor(p.est_betas, dtype=dt)
+    samples = None
+    if not bool(vis.any()):
+        full = torch.zeros_like(pose)
+    elif spec.infill == "model":
+        from ..models.infiller import infill
+
+        g = torch.Generator().manual_seed(seed)
+        full = infill(infiller, pose, vis, 1, mean=True, generator=g)[0]
+        if num_samples > 0:
+            samples = infill(infiller, pose, vis, num_samples, mean=False, generator=g).numpy()
+    else:
+        full = slerp_infill(pose[None], vis[None])[0]
+    with torch.no_grad():
+        rest = body.rest_joints(betas[None])[0] if betas.numel() else body.rest_joints(None)
+        j0 = rest[0].to(dt)
+        body_joints = body(full, betas=betas if betas.numel() else None).joints - j0
+    c_R = aa_to_matrix(torch.as_tensor(np.nan_to_num(p.est_root_orient), dtype=dt))
+    c_pelvis = torch.as_tensor(np.nan_to_num(p.est_trans), dtype=dt) + j0
+    psi_hat = None
+    if spec.trajectory == "predictor" and bool(vis.any()):
+        from ..models.traj_pred import predict_trajectory
+
+        g = torch.Generator().manual_seed(seed + 1)
+        out = predict_trajectory(traj_pred, full, betas=betas, num_samples=1, mean=True, generator=g)
+        psi_hat = out["psi"][0].to(dt).numpy()
+    return PersonPrep(index=i, frames=np.asarray(p.frames), vis=np.asarray(p.vis, bool), body_pose=full.numpy(),
+                      betas=betas.numpy(), c_R=c_R.numpy(), c_pelvis=c_pelvis.numpy(),
+                      kp2d=np.asarray(p.kp2d, np.float32), j0=j0.numpy(), body_joints=body_joints.numpy(),
+                      psi_hat=psi_hat, samples_body_pose=samples)
+
+
+def static_camera(preps: list[PersonPrep]) -> torch.Tensor:
+    """One level camera-to-world ``(4, 4)``: gravity from the people's estimated up axes, ground under their feet.
+
+    The camera's rotation brings the mean estimated body-up direction (camera frame) onto world z; its
+    height puts the median lowest joint of the visible people on z = 0. Yaw and ground position are free
+    (the evaluation protocols remove them).
+    """
+    ups, lows = [], []
+    for pp in preps:
+        if not pp.vis.any():
+            continue
+        R = torch.as_tensor(pp.c_R[pp.vis])
+        ups.append(R[:, :, 1])  # body y axis in camera coordinates
+    if not ups:
+        return torch.eye(4)
+    up = torch.cat(ups).mean(0)
+    up = up / up.norm().clamp(min=1e-9)
+    ez = torch.tensor([0.0, 0.0, 1.0])
+    v = torch.cross(up, ez, dim=0)
+    c = float(up @ ez)
+    vx = torch.tensor([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    R = torch.eye(3) + vx + vx @ vx / max(1.0 + c, 1e-6)
+    for pp in preps:
+        if not pp.vis.any():
+            continue
+        Rc = torch.as_tensor(pp.c_R[pp.vis])
+        joints_c = torch.einsum("tij,tkj->tki", Rc, torch.as_tensor(pp.body_joints[pp.vis])) + torch.as_tensor(
+            pp.c_pelvis[pp.vis])[:, None]
+        lows.append((joints_c @ R.T)[..., 2].amin(-1))
+    h = -float(torch.cat(lows).median()) if lows else 0.0
+    return make_transform(R, torch.tensor([0.0, 0.0, h]))
+
+
+def _camera_trajectory(pp: PersonPrep, C: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """World root (trans (T, 3), R (T, 3, 3)) from the camera-frame estimate through the fixed camera C (c2w),
+    interpolated over invisible frames."""
+    vis = torch.as_tensor(pp.vis)
+    R_w = C[:3, :3] @ torch.as_tensor(pp.c_R)
+    pelvis_w = torch.as_tensor(pp.c_pelvis) @ C[:3, :3].T + C[:3, 3]
+    aa = matrix_to_aa(R_w)
+    aa = slerp_infill(aa[None, :, None, :], vis[None])[0, :, 0] if bool(vis.any()) else aa
+    pelvis_w = interpolate_track(pelvis_w, vis)
+    return pelvis_w - torch.as_tensor(pp.j0), aa_to_matrix(aa)
+
+
+def _place(preps: list[PersonPrep], psi_list: list[torch.Tensor]) -> list[torch.Tensor]:
+    """Put every person's egocentric trajectory in the world of the most visible person (yaw + xy)."""
+    cams, vises, globs = [], [], []
+    for pp, psi in zip(preps, psi_list):
+        trans, R = ego_to_global(psi)
+        P_g = pose_matrix(R, trans + torch.as_tensor(pp.j0))
+        P_c = pose_matrix(torch.as_tensor(pp.c_R), torch.as_tensor(pp.c_pelvis))
+        cams.append(implied_cameras(P_g, P_c))
+        vises.append(torch.as_tensor(pp.vis))
+        globs.append((trans, R))
+    ref = int(np.argmax([v.sum().item() for v in vises]))
+    out = []
+    F_ref = preps[ref].frames
+    for k, (pp, psi) in enumerate(zip(preps, psi_list)):
+        if k == ref:
+            out.append(psi)
+            continue
+        # compare on the global frame axis: pad both to the union of frames
+        lo, hi = min(F_ref[0], pp.frames[0]), max(F_ref[-1], pp.frames[-1])
+        n = hi - lo + 1
+        eye = torch.eye(4).expand(n, 4, 4).clone()
+        C_ref, C_p = eye.clone(), eye.clone()
+        v_ref = torch.zeros(n, dtype=torch.bool)
+        v_p = torch.zeros(n, dtype=torch.bool)
+        C_ref[F_ref - lo], v_ref[F_ref - lo] = cams[ref], vises[ref]
+        C_p[pp.frames - lo], v_p[pp.frames - lo] = cams[k], vises[k]
+        A = placement_to_reference(C_p, v_p, C_ref, v_ref)
+        trans, R = globs[k]
+        pelvis = trans + torch.as_tensor(pp.j0)
+        pelvis2 = pelvis @ A[:3, :3].T + A[:3, 3]
+        out.append(global_to_ego(pelvis2 - torch.as_tensor(pp.j0), A[:3, :3] @ R))
+    return out
+
+
+def _pad(preps: list[PersonPrep], F: int, psi_list: list[torch.Tensor]) -> dict[str, torch.Tensor]:
+    P = len(preps)
+    z = lambda *s: torch.zeros(P, F, *s)  # noqa: E731
+    exists, vis = torch.zeros(P, F, dtype=torch.bool), torch.zeros(P, F, dtype=torch.bool)
+    psi = z(10)
+    psi[..., 4], psi[..., 7] = 1.0, 1.0  # identity rotation in 6D where a person does not exist
+    bj, kp, cpel = z(24, 3), z(24, 3), z(3)
+    cR = torch.eye(3).expand(P, F, 3, 3).clone()
+    j0 = torch.zeros(P, 3)
+    for k, (pp, ps) in enumerate(zip(preps, psi_list)):
+        f = torch.as_tensor(pp.frames)
+        exists[k, f] = True
+        vis[k, f] = torch.as_tensor(pp.vis)
+        psi[k, f] = ps.to(psi.dtype)
+        # a track starting at frame s: its first psi is relative to the world origin, and the zero padding
+        # before it accumulates to exactly that origin
+        bj[k, f] = torch.as_tensor(pp.body_joints)
+        kp[k, f] = torch.nan_to_num(torch.as_tensor(pp.kp2d))
+        cpel[k, f] = torch.as_tensor(pp.c_pelvis)
+        cR[k, f] = torch.as_tensor(pp.c_R)
+        j0[k] = torch.as_tensor(pp.j0)
+    return dict(exists=exists, vis=vis, psi=psi, body_joints=bj, kp2d=kp, c_pelvis=cpel, c_R=cR, j0=j0)
+
+
+def optimize_scene(
+    scene: SceneRecord,
+    body: BodyModel,
+    spec: MethodSpec,
+    stages: list[Stage],
+    infiller: Any = None,
+    traj_pred: Any = None,
+    fit_kwargs: Mapping[str, Any] | None = None,
+    min_visible: int = 1,
+    num_samples: int = 0,
+    seed: int = 0,
+    progress: bool = True,
+) -> tuple[ResultRecord, dict[str, Any]]:
+    """Run one method on one scene; returns the result record and an info dict (losses, timings, notes)."""
+    t0 = time.perf_counter()
+    F = int(scene.num_frames)
+    P = len(scene.persons)
+    info: dict[str, Any] = {"method": spec.name, "excluded": [], "stopped": {}}
+    keep = []
+    for i, p in enumerate(scene.persons):
+        nv = int(np.asarray(p.vis).sum())
+        if nv < max(1, min_visible):
+            info["excluded"].append({"person": i, "visible_frames": nv})
+            log.warning("%s: person %d is visible in %d frame(s) (< %d): left out", scene.name, i, nv, min_visible)
+        else:
+            keep.append(i)
+    preps = [prepare_person(i, scene.persons[i], body, spec, infiller, traj_pred, num_samples, seed + 100 * i)
+             for i in keep]
+    t_nets = time.perf_counter() - t0
+
+    nan = np.float32("nan")
+    out_joints = np.full((P, F, 24, 3), nan, np.float32)
+    out_ro = np.full((P, F, 3), nan, np.float32)
+    out_tr = np.full((P, F, 3), nan, np.float32)
+    out_bp = np.full((P, F, 23, 3), nan, np.float32)
+    K_betas = max([len(p.est_betas) for p in scene.persons] + [1])
+    out_betas = np.zeros((P, K_betas), np.float32)
+    samples = None
+    T_w2c = torch.eye(4).expand(F, 4, 4).clone()
+    if preps:
+        C_static = static_camera(preps)
+        psi_list = []
+        for pp in preps:
+            if spec.trajectory == "predictor" and pp.psi_hat is not None:
+                psi_list.append(torch.as_tensor(pp.psi_hat))
+            else:
+                trans, R = _camera_trajectory(pp, C_static)
+                psi_list.append(global_to_ego(trans, R))
+        if spec.trajectory == "predictor":
+            psi_list = _place(preps, psi_list)
+        pad = _pad(preps, F, psi_list)
+        trans0, R0 = ego_to_global(pad["psi"])
+        if spec.camera == "static":
+            T_c2w = C_static.expand(F, 4, 4).clone()
+        else:
+            P_g = pose_matrix(R0, trans0 + pad["j0"][:, None])
+            P_c = pose_matrix(pad["c_R"], pad["c_pelvis"])
+            T_c2w = init_cameras(implied_cameras(P_g, P_c), pad["vis"])
+        K = torch.as_tensor(scene.K, dtype=torch.float32)
+        inputs = FitInputs(K=K, exists=pad["exists"], vis=pad["vis"], psi_hat=pad["psi"],
+                           body_joints=pad["body_joints"], j0=pad["j0"], kp2d=pad["kp2d"],
+                           est_c_pelvis=pad["c_pelvis"], est_c_R=pad["c_R"], T_c2w_init=T_c2w)
+        fitter = GlobalFitter(inputs, progress=progress, **dict(fit_kwargs or {}))
+        if spec.optimize:
+            res = fitter.run(stages)
+        else:
+            res = fitter.result()
+        info["losses"] = res.losses
+        info["stopped"] = res.stopped
+        T_w2c = res.T_w2c
+        for k, pp in enumerate(preps):
+            i, f = pp.index, pp.frames
+            out_joints[i, f] = res.joints[k, f].numpy()
+            out_tr[i, f] = res.trans[k, f].numpy()
+            out_ro[i, f] = matrix_to_aa(res.root_R[k, f]).numpy()
+            out_bp[i, f] = pp.body_pose
+            out_betas[i, : len(pp.betas)] = pp.betas
+        if num_samples > 0 and all(pp.samples_body_pose is not None for pp in preps):
+            samples = _sample_joints(preps, res, body, P, F, num_samples)
+    info["seconds"] = {"networks": round(t_nets, 3), "total": round(time.perf_counter() - t0, 3)}
+    result = ResultRecord(T_w2c=T_w2c.numpy().astype(np.float32), joints=out_joints, root_orient=out_ro,
+                          trans=out_tr, body_pose=out_bp, betas=out_betas, samples_joints=samples,
+                          K=np.asarray(scene.K, np.float32),
+                          meta={"method": spec.name, "spec": spec.__dict__, "scene": scene.name,
+                                "excluded": info["excluded"], "stopped": info["stopped"],
+                                "seconds": info["seconds"]})
+    return result, info
+
+
+def _sample_joints(preps, res, body, P, F, S) -> np.ndarray:
+    """World joints of every infill sample on the optimized root trajectory ``(P, S, F, 24, 3)``."""
+    out = np.full((P, S, F, 24, 3), np.float32("nan"), np.float32)
+    with torch.no_grad():
+        for k, pp in enumerate(preps):
+            f = pp.frames
+            R = res.root_R[k, f]
+            pelvis = res.trans[k, f] + torch.as_tensor(pp.j0)
+            bp = torch.as_tensor(pp.samples_body_pose)
+            bj = body(bp, betas=torch.as_tensor(pp.betas) if pp.betas.size else None).joints - torch.as_tensor(pp.j0)
+            j = torch.einsum("tij,stkj->stki", R, bj) + pelvis[None, :, None, :]
+            out[pp.index][:, f] = j.numpy()
+    return out
+
+
+def method_table(methods_cfg: Mapping[str, Any]) -> dict[str, MethodSpec]:
+    return {name: MethodSpec.from_config(name, c) for name, c in methods_cfg.items()}

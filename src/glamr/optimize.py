@@ -1,0 +1,152 @@
+"""Global-optimization entry point: ``python optimize.py [dataset=...] [run=[glamr,...]] [optim=...]``.
+
+For every sequence of the dataset (this job's shard) and every method in ``run``: infill, predict the
+trajectories, initialise the camera, optimize, and write ``<results_dir>/<method>/<sequence>.npz``
+atomically (finished sequences are skipped on a rerun unless ``overwrite=true``). When the dataset has
+ground truth, the metrics of :mod:`glamr.eval` are computed and written beside the results.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from .config import config_dir, register_configs
+from .utils.errors import MissingFileError, UserError, report_user_errors
+from .utils.io import write_json_atomic, write_text_atomic
+
+log = logging.getLogger(__name__)
+
+register_configs()
+
+_TRAIN_HINT = {
+    "infiller_ckpt": "a trained motion infiller (python train.py model=infiller export_ckpt=checkpoints/infiller.ckpt)",
+    "traj_pred_ckpt": "a trained trajectory predictor "
+                      "(python train.py model=traj_pred export_ckpt=checkpoints/traj_pred.ckpt)",
+}
+
+
+def load_network(cfg: DictConfig, key: str) -> Any:
+    """Load the infiller or trajectory predictor checkpoint named by ``cfg[key]`` (CPU, eval mode)."""
+    path = Path(str(cfg.get(key) or ""))
+    if not path.is_file():
+        raise MissingFileError(path, key, _TRAIN_HINT[key])
+    if key == "infiller_ckpt":
+        from .models.infiller import InfillerModule as cls
+    else:
+        from .models.traj_pred import TrajPredModule as cls
+    try:
+        model = cls.load_from_checkpoint(str(path), map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001 - a wrong or corrupt file is the user's to fix
+        raise UserError(f"{path}: cannot load as {cls.__name__} ({type(e).__name__}: {e}); set {key}=...") from None
+    return model.eval()
+
+
+def selected_methods(cfg: DictConfig) -> dict[str, Any]:
+    from .optim.pipeline import method_table
+
+    table = method_table(cfg.methods)
+    unknown = [m for m in cfg.run if m not in table]
+    if unknown:
+        raise UserError(f"run={list(cfg.run)}: unknown method(s) {unknown}; defined: {sorted(table)}")
+    return {m: table[m] for m in cfg.run}
+
+
+def optimize(cfg: DictConfig) -> dict[str, Any]:
+    import torch
+    from tqdm.auto import tqdm
+
+    from .body import build_body_model
+    from .eval.results import save_result
+    from .optim.fitter import Stage
+    from .optim.pipeline import optimize_scene
+    from .scenes.datasets import load_dataset
+
+    torch.manual_seed(int(cfg.seed))
+    methods = selected_methods(cfg)
+    needs_infiller = any(m.infill == "model" for m in methods.values())
+    needs_pred = any(m.trajectory == "predictor" for m in methods.values())
+    infiller = load_network(cfg, "infiller_ckpt") if needs_infiller else None
+    traj_pred = load_network(cfg, "traj_pred_ckpt") if needs_pred else None
+    body = build_body_model(cfg.body)
+    try:
+        stages = [Stage.from_config(OmegaConf.to_container(s, resolve=True)) for s in cfg.optim.stages]
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    fit_kwargs = dict(psi_weights=list(cfg.optim.psi_weights), robust_sigma=float(cfg.optim.robust_sigma),
+                      cam_smooth_order=int(cfg.optim.cam_smooth_order),
+                      traj_rot_weight=float(cfg.optim.traj_rot_weight),
+                      psi_step_scale=list(cfg.optim.psi_step_scale))
+
+    scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    n, k = int(cfg.shard.count), int(cfg.shard.index)
+    if n < 1 or not 0 <= k < n:
+        raise UserError(f"shard.index={k}, shard.count={n}: need 0 <= index < count")
+    mine = [s for i, s in enumerate(scenes) if i % n == k]
+    results_dir = Path(str(cfg.results_dir))
+    results_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(results_dir / f"config.shard{k}.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    log.info("%d sequence(s) in this shard, methods %s -> %s", len(mine), list(methods), results_dir)
+
+    done = skipped = 0
+    infos: dict[str, dict[str, Any]] = {}
+    t0 = time.perf_counter()
+    jobs = [(sc, name, spec) for sc in mine for name, spec in methods.items()]
+    bar = tqdm(jobs, desc="optimize", disable=not cfg.progress, dynamic_ncols=True)
+    for sc, name, spec in bar:
+        out = results_dir / name / f"{sc.name}.npz"
+        bar.set_postfix_str(f"{name}:{sc.name}", refresh=False)
+        if out.is_file() and not cfg.overwrite:
+            skipped += 1
+            continue
+        result, info = optimize_scene(sc, body, spec, stages, infiller, traj_pred, fit_kwargs,
+                                      min_visible=int(cfg.min_visible_frames), num_samples=int(cfg.num_samples),
+                                      seed=int(cfg.seed), progress=bool(cfg.progress))
+        result.meta["config"] = {"optim": OmegaConf.to_container(cfg.optim, resolve=True),
+                                 "method": OmegaConf.to_container(cfg.methods[name], resolve=True)}
+        result.meta["losses"] = info.get("losses", {})
+        save_result(out, result)
+        infos[f"{name}/{sc.name}"] = {"seconds": info["seconds"], "stopped": info["stopped"],
+                                      "excluded": info["excluded"]}
+        for note in info["stopped"].values():
+            log.warning("%s %s: %s", name, sc.name, note)
+        done += 1
+    summary: dict[str, Any] = {"results_dir": str(results_dir), "optimized": done, "skipped": skipped,
+                               "seconds": round(time.perf_counter() - t0, 2), "runs": infos}
+    write_json_atomic(results_dir / f"run.shard{k}.json", summary)
+    print(f"optimized {done} and skipped {skipped} (already done) sequence-method pairs in "
+          f"{summary['seconds']:.1f} s -> {results_dir}")
+    if cfg.evaluate and n == 1 and scenes and scenes[0].has_gt:
+        from .eval.report import evaluate_results, write_report
+
+        report = evaluate_results(scenes, results_dir, groups=list(cfg.dataset.metrics), eval_cfg=cfg.eval,
+                                  joints=str(cfg.dataset.eval_joints), body=body, methods=list(methods))
+        report["dataset"] = str(cfg.dataset.name)
+        md, _ = write_report(report, results_dir.parent, title=f"glamr on {cfg.dataset.name}")
+        print(md.read_text().split("\n## ")[0])
+        print(f"metrics: {md}")
+        summary["report"] = report
+    return summary
+
+
+@report_user_errors
+def run(cfg: DictConfig) -> Any:
+    summary = optimize(cfg)
+    rep = summary.get("report")
+    if rep:
+        first = next(iter(rep["methods"].values()))["summary"]
+        return first.get("G-MPJPE")
+    return None
+
+
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="optimize")
+def main(cfg: DictConfig) -> Any:
+    return run(cfg)
+
+
+if __name__ == "__main__":
+    main()
