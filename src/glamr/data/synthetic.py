@@ -137,7 +137,7 @@ def _leg(phase: np.ndarray, duty: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     ps = np.clip(phase / duty, 0.0, 1.0)
     u = np.clip((phase - duty) / (1.0 - duty), 0.0, 1.0)
     s = np.where(stance, 1.0 - 2.0 * ps, _hermite_swing(u, -2.0 * (1.0 - duty) / duty))
-    lift = np.where(stance, 0.0, np.sin(math.pi * u))
+    lift = np.where(stance, 0.0, np.sqrt(np.sin(math.pi * u)))  # foot clears the ground until touch-down
     weight = np.where(stance, np.sin(math.pi * ps) + 0.05, 0.0)
     return s, lift, stance, weight, u
 

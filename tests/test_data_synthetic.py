@@ -1,0 +1,96 @@
+"""Synthetic motion: determinism, world conventions, variety, foot contact."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from glamr.body import SkeletonBodyModel
+from glamr.data.record import sequence_joints
+from glamr.data.synthetic import generate_motion
+
+
+@pytest.fixture(scope="module")
+def seqs():
+    torch.set_num_threads(1)
+    return generate_motion(10, 450, seed=3)
+
+
+def test_deterministic_per_sequence_rng(seqs):
+    again = generate_motion(2, 450, seed=3, start_index=4)
+    for a, b in zip(seqs[4:6], again):
+        np.testing.assert_array_equal(a.body_pose, b.body_pose)
+        np.testing.assert_array_equal(a.trans, b.trans)
+    other = generate_motion(1, 450, seed=4)[0]
+    assert not np.allclose(other.body_pose, seqs[0].body_pose)
+    lens = [s.num_frames for s in generate_motion(4, (40, 80), seed=0)]
+    assert all(40 <= n <= 80 for n in lens) and len(set(lens)) > 1
+
+
+def test_world_conventions_and_ground(seqs):
+    body = SkeletonBodyModel()
+    for s in seqs:
+        assert s.fps == 30 and s.source == "synthetic" and s.body_pose.shape == (450, 23, 3)
+        j = sequence_joints(body, s)
+        assert np.isfinite(j).all()
+        R = torch.as_tensor(s.root_orient).double()
+        import roma
+
+        up = roma.rotvec_to_rotmat(R)[:, :, 1]  # body y axis in the world
+        assert (up[:, 2] > 0.85).all()  # standing upright in a z-up world
+        low = j[:, [7, 8, 10, 11], 2].min(1)
+        contact = s.meta["contact"].any(1)
+        assert np.abs(low[contact] - np.median(low[contact])).max() < 0.03  # feet on the ground when in contact
+        assert 0.0 < np.median(low[contact]) < 0.06  # the sole offset
+        assert (j[:, 15, 2] > 1.2).mean() > 0.9
+
+
+def test_standing_pose_convention():
+    s = generate_motion(1, 60, seed=0)[0]
+    import roma
+
+    R = roma.rotvec_to_rotmat(torch.as_tensor(s.root_orient[0]).double())
+    Rx = roma.rotvec_to_rotmat(torch.tensor([math.pi / 2, 0.0, 0.0], dtype=torch.float64))
+    Z = R @ Rx.T  # ~ rot_z(phi) times small body sway
+    assert abs(Z[2, 2]) > 0.97
+
+
+def test_variety(seqs):
+    kinds = {k for s in seqs for k, _, _ in s.meta["activities"]}
+    assert kinds == {"idle", "walk", "run", "sidestep", "turn", "jump"}
+    speeds = []
+    body = SkeletonBodyModel()
+    for s in seqs:
+        v = np.linalg.norm(np.diff(s.trans[:, :2], axis=0), axis=-1) * 30
+        speeds.append(v)
+        assert np.ptp(s.root_orient, axis=0).max() > 0.2  # turns
+    v = np.concatenate(speeds)
+    assert v.min() < 0.1 and v.max() > 2.5  # standing still ... running
+    assert len({tuple(np.round(s.betas, 3)) for s in seqs}) == len(seqs)  # body proportions vary
+    heights = [sequence_joints(body, s)[:, 15, 2].max() for s in seqs]
+    assert np.ptp(heights) > 0.05
+    # gait: the knees really bend and the legs swing
+    knee = np.linalg.norm(np.concatenate([s.body_pose[:, 3] for s in seqs]), axis=-1)
+    assert np.percentile(knee, 95) > math.radians(50)
+
+
+def test_foot_sliding_small(seqs):
+    """Mean horizontal speed of the stance foot < 0.1 m/s; of any ankle at sole height (which also catches
+    swing feet skimming the ground just before touch-down) < 0.2 m/s."""
+    body = SkeletonBodyModel()
+    labelled, detected = [], []
+    for s in seqs:
+        j = sequence_joints(body, s)
+        ankles = j[:, [7, 8]]
+        v = np.linalg.norm(np.diff(ankles[..., :2], axis=0), axis=-1) * 30  # (T-1, 2)
+        c = s.meta["contact"]
+        labelled.append(v[c[1:] & c[:-1]])
+        h = ankles[..., 2]
+        ground = np.percentile(h, 5)
+        near = (h[1:] < ground + 0.005) & (h[:-1] < ground + 0.005)  # ankle at sole height in both frames
+        detected.append(v[near])
+    lab, det = np.concatenate(labelled).mean(), np.concatenate(detected).mean()
+    print(f"foot sliding: labelled contact {lab:.3f} m/s, height-detected contact {det:.3f} m/s")
+    assert lab < 0.1 and det < 0.2
