@@ -10,6 +10,8 @@ defaults:
   - hydra: default
 
 task_name: evaluate
+# seeds the motion source when a `data` config is given (the scenes have their own dataset.seed)
+seed: 42
 results: ???
 # where metrics.md / metrics.json go (null: the results folder)
 output: null

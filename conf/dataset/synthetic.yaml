@@ -19,6 +19,7 @@ fov_deg: 60.0
 min_distance: 1.0
 spread: 3.0
 min_box_inside: 0.8
+min_visible_fraction: 0.1
 camera:
   modes: [pan, dolly, orbit]
   distance: [4.0, 8.0]

@@ -27,7 +27,7 @@ __all__ = ["prepare_scenes", "load_dataset", "dataset_key", "default_motion_fn",
 log = logging.getLogger(__name__)
 
 #: bump when a generator or loader changes what it writes (invalidates caches)
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 _IGNORED_KEYS = ("cache_dir", "scene_dir", "eval_joints", "metrics")
 
@@ -66,11 +66,10 @@ def default_motion_fn(data_cfg: Any, body: Any, fps: float = 30.0) -> MotionFn:
             from ..data.synthetic import generate_motion
         except ImportError as e:  # pragma: no cover - depends on another module being present
             raise UserError(f"the synthetic motion generator (glamr.data.synthetic) is unavailable: {e}") from None
-        return lambda P, F, seed: generate_motion(num_sequences=P, num_frames=F, seed=seed)
-    from ..data import load_source  # type: ignore[attr-defined]
+        return lambda P, F, seed: generate_motion(num_sequences=P, num_frames=F, seed=seed, body=body, fps=fps)
+    from ..data.sources import load_source
 
-    src = data_cfg.get("source", data_cfg) if hasattr(data_cfg, "get") else data_cfg
-    splits = load_source(src, body)
+    splits = load_source(data_cfg, body, progress=False)
     pool = splits.get("test") or next((v for v in splits.values() if v), [])
     if not pool:
         raise UserError("the data source gave no motion sequences for the synthetic scenes")

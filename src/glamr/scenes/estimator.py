@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from scipy.signal import lfilter
 
-from ..geometry import aa_to_matrix, matrix_to_aa, project
+from ..geometry import project
 
 __all__ = ["simulate_estimates", "ou_noise", "perturb_rotations"]
 
@@ -47,9 +47,11 @@ def perturb_rotations(aa: np.ndarray, std_deg: float, rng: np.random.Generator) 
     """Left-multiply rotations ``(..., 3)`` aa by random rotations with per-axis std ``std_deg``."""
     if std_deg <= 0:
         return aa.copy()
+    from scipy.spatial.transform import Rotation  # C implementation: much faster than torch here
+
     n = rng.normal(size=aa.shape) * np.deg2rad(std_deg)
-    R = aa_to_matrix(torch.from_numpy(n.astype(np.float32))) @ aa_to_matrix(torch.from_numpy(aa.astype(np.float32)))
-    return matrix_to_aa(R).numpy()
+    flat = (Rotation.from_rotvec(n.reshape(-1, 3)) * Rotation.from_rotvec(aa.reshape(-1, 3).astype(np.float64)))
+    return flat.as_rotvec().reshape(aa.shape)
 
 
 def simulate_estimates(

@@ -17,7 +17,8 @@ jitter (Ornstein-Uhlenbeck rotation and position noise) is added with probabilit
 Visibility: a person is visible when every joint is in front of the camera and at least
 ``min_box_inside`` of the box (projected joints, padded) is in the image; with ``window.enabled`` each person
 is also occluded under a Dynamic-H36M-style view window oscillating around their box (4.8 s period, random
-phase), which hides about half the frames. The window only masks; image and intrinsics stay the full
+phase), which hides about half the frames. The camera is redrawn (up to 5 times) until every person is
+visible on at least ``min_visible_fraction`` of their frames. The window only masks; image and intrinsics stay the full
 camera's, so the record is exact.
 """
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 import torch
 
 from ..data.record import MotionSequence
-from ..geometry import aa_to_matrix, intrinsics_from_image_size, matrix_to_aa
+from ..geometry import aa_to_matrix, intrinsics_from_image_size
 from .camera import world_to_camera
 from .estimator import ou_noise, simulate_estimates
 from .record import PersonTrack, SceneRecord
@@ -66,8 +67,9 @@ def transform_motion(seq: MotionSequence, yaw: float, offset: np.ndarray, pelvis
     pelvis = seq.trans + pelvis_rest
     p0 = pelvis[0] * np.array([1.0, 1.0, 0.0])
     new_pelvis = (pelvis - p0) @ Rz.T + p0 + np.array([offset[0], offset[1], 0.0])
-    R = aa_to_matrix(torch.as_tensor(seq.root_orient, dtype=torch.float64))
-    ro = matrix_to_aa(torch.as_tensor(Rz) @ R).numpy()
+    from scipy.spatial.transform import Rotation
+
+    ro = (Rotation.from_matrix(Rz) * Rotation.from_rotvec(np.asarray(seq.root_orient, np.float64))).as_rotvec()
     return MotionSequence(name=seq.name, source=seq.source, fps=seq.fps, root_orient=ro.astype(np.float32),
                           body_pose=seq.body_pose, trans=(new_pelvis - pelvis_rest).astype(np.float32),
                           betas=seq.betas, gender=seq.gender, meta=dict(seq.meta))
@@ -213,13 +215,28 @@ def generate_scene(
             j = body(f32(m.body_pose), global_orient=f32(m.root_orient), betas=f32(m.betas), transl=f32(m.trans)).joints
         joints.append(j.double().numpy())
         pelvis[i, s:s + m.num_frames] = joints[-1][:, 0]
-    T_w2c, cam_meta = _camera(pelvis, cfg.camera, rng, fps)
-
     w, h = (int(v) for v in cfg.image_size)
     K = intrinsics_from_image_size(w, h, float(cfg.fov_deg), dtype=torch.float64).numpy()
+    for _attempt in range(5):  # redraw the camera until it sees every person at least sometimes
+        T_w2c, cam_meta = _camera(pelvis, cfg.camera, rng, fps)
+        views = _views(placed, starts, joints, T_w2c, K, cfg, rng, fps)
+        vis_frac = [float(v["vis"].mean()) for v in views]
+        if min(vis_frac) >= float(cfg.min_visible_fraction):
+            break
+    persons = _tracks(placed, joints, views, K, cfg, body, rng, fps)
+    meta = {**cam_meta, "min_person_distance": None if not np.isfinite(min_d) else float(min_d),
+            "visible_fraction": vis_frac, "motions": [m.name for m in motions], "starts": starts,
+            "camera_attempts": _attempt + 1}
+    return SceneRecord(name=name, fps=fps, image_size=np.array([w, h]), K=K, num_frames=F, persons=persons,
+                       gt_T_w2c=T_w2c, source="synthetic", meta=meta).validate()
+
+
+def _views(placed, starts, joints, T_w2c, K, cfg, rng, fps) -> list[dict]:
+    """Per person: frames, camera-frame joints, box and visibility under ``T_w2c``."""
+    w, h = (int(v) for v in cfg.image_size)
     image_box = np.array([0.0, 0.0, w, h])
-    persons, vis_frac = [], []
-    for i, (m, s, jw) in enumerate(zip(placed, starts, joints)):
+    out = []
+    for m, s, jw in zip(placed, starts, joints):
         frames = np.arange(s, s + m.num_frames)
         Tc = T_w2c[frames]
         jc = np.einsum("tij,tnj->tni", Tc[:, :3, :3], jw) + Tc[:, None, :3, 3]
@@ -233,23 +250,27 @@ def generate_scene(
             win = oscillating_window(centres, fps, cfg.window.width, cfg.window.height, cfg.window.period,
                                      cfg.window.magnitude, phase=rng.uniform(0, 2 * math.pi))
             vis &= ~window_occlusion(bbox, uv, win, cfg.window.min_box_fraction, cfg.window.min_joints, valid=front)
+        out.append({"frames": frames, "Tc": Tc, "jc": jc, "bbox": bbox, "vis": vis})
+    return out
+
+
+def _tracks(placed, joints, views, K, cfg, body, rng, fps) -> list[PersonTrack]:
+    w, h = (int(v) for v in cfg.image_size)
+    persons = []
+    for i, (m, jw, v) in enumerate(zip(placed, joints, views)):
         j0 = _pelvis_rest(body, m.betas)
         ro_c, tr_c = world_to_camera(torch.as_tensor(m.root_orient, dtype=torch.float64),
-                                     torch.as_tensor(m.trans, dtype=torch.float64), torch.as_tensor(Tc),
+                                     torch.as_tensor(m.trans, dtype=torch.float64), torch.as_tensor(v["Tc"]),
                                      torch.as_tensor(j0))
-        est = simulate_estimates(ro_c.numpy(), tr_c.numpy(), m.body_pose, np.asarray(m.betas, np.float64), jc, vis,
-                                 K, (w, h), fps, cfg.estimator, rng, body)
-        bbox_noisy = bbox + rng.normal(size=bbox.shape) * float(cfg.estimator.bbox_noise_px)
+        est = simulate_estimates(ro_c.numpy(), tr_c.numpy(), m.body_pose, np.asarray(m.betas, np.float64), v["jc"],
+                                 v["vis"], K, (w, h), fps, cfg.estimator, rng, body)
+        bbox_noisy = v["bbox"] + rng.normal(size=v["bbox"].shape) * float(cfg.estimator.bbox_noise_px)
         persons.append(PersonTrack(
-            frames=frames, bbox=bbox_noisy, vis=vis, **est,
+            frames=v["frames"], bbox=bbox_noisy, vis=v["vis"], **est,
             gt_body_pose=m.body_pose, gt_root_orient=m.root_orient, gt_trans=m.trans, gt_betas=m.betas,
             gt_joints=jw, gender=m.gender, id=f"{i}:{m.name}",
         ))
-        vis_frac.append(float(vis.mean()))
-    meta = {**cam_meta, "min_person_distance": None if not np.isfinite(min_d) else float(min_d),
-            "visible_fraction": vis_frac, "motions": [m.name for m in motions], "starts": starts}
-    return SceneRecord(name=name, fps=fps, image_size=np.array([w, h]), K=K, num_frames=F, persons=persons,
-                       gt_T_w2c=T_w2c, source="synthetic", meta=meta).validate()
+    return persons
 
 
 def generate_synthetic(cfg: Any, body: torch.nn.Module, motion_fn: MotionFn) -> list[SceneRecord]:
