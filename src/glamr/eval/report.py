@@ -100,8 +100,8 @@ def evaluate_sequence(scene: Any, result: Any, mset: dict[str, M.MeanMetric], bo
     T_gt = None if scene.gt_T_w2c is None else _t(scene.gt_T_w2c)
     people = []
     for i, p in enumerate(scene.persons):
-        if p.gt_joints is None:
-            continue
+        if p.gt_joints is None or not np.isfinite(result.joints[i, p.frames]).any():
+            continue  # no GT, or the method left this person out
         f = p.frames
         pj, gj = _t(result.joints[i, f]), _t(p.gt_joints)
         pR, gR = aa_to_matrix(_t(result.root_orient[i, f])), aa_to_matrix(_t(p.gt_root_orient))
@@ -200,7 +200,7 @@ def evaluate_results(
 def _fmt(v: float | None) -> str:
     if v is None:
         return "–"
-    return f"{v:.4g}" if abs(v) < 1 else f"{v:.1f}" if abs(v) < 1e4 else f"{v:.3g}"
+    return f"{v:.3f}" if abs(v) < 1 else f"{v:.1f}" if abs(v) < 1e4 else f"{v:.3g}"
 
 
 def write_report(report: dict[str, Any], out_dir: str | Path, title: str = "Evaluation") -> tuple[Path, Path]:

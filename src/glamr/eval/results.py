@@ -116,7 +116,9 @@ def load_result(path: str | os.PathLike, scene: Any = None) -> ResultRecord:
     rec.validate(str(path), F, P)
     if scene is not None:
         for i, p in enumerate(scene.persons):
-            if not np.isfinite(rec.joints[i, p.frames]).all():
+            ok = np.isfinite(rec.joints[i, p.frames]).all(axis=(-1, -2))
+            # all NaN: the method left this person out (too few visible frames); partly NaN is an error
+            if ok.any() and not ok.all():
                 raise ResultFormatError(f"{path}: joints of person {i} are not finite on its track frames")
     return rec
 

@@ -1,0 +1,178 @@
+"""optimize.py end to end on tiny networks and tiny synthetic scenes; robustness of the fitter."""
+import subprocess
+import sys
+
+import lightning
+import numpy as np
+import pytest
+import torch
+
+from conftest import REPO, compose
+from glamr.eval.results import load_result
+from glamr.optim import FitInputs, GlobalFitter, Stage
+from glamr.scenes.record import load_scene_dir
+
+TINY_INFILLER = dict(d_model=16, nhead=2, num_layers=1, ff_dim=32, mlp_hidden=[16], latent_dim=8)
+TINY_TRAJ = dict(lstm_hidden=8, lstm_layers=1, mlp_hidden=[16], latent_dim=8)
+
+
+def save_tiny_checkpoint(module, path):
+    torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams),
+                "pytorch-lightning_version": lightning.__version__, "epoch": 0, "global_step": 0}, path)
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpts(tmp_path_factory):
+    from glamr.models.infiller import InfillerModule
+    from glamr.models.traj_pred import TrajPredModule
+
+    d = tmp_path_factory.mktemp("ckpt")
+    torch.manual_seed(0)
+    save_tiny_checkpoint(InfillerModule(body={"name": "skeleton", "height": 1.7}, net=TINY_INFILLER), d / "inf.ckpt")
+    save_tiny_checkpoint(TrajPredModule(body={"name": "skeleton", "height": 1.7}, net=TINY_TRAJ), d / "traj.ckpt")
+    return d / "inf.ckpt", d / "traj.ckpt"
+
+
+def optimize_cfg(tmp_path, ckpts, extra=()):
+    return compose("optimize", [
+        f"infiller_ckpt={ckpts[0]}", f"traj_pred_ckpt={ckpts[1]}", "optim=fast", "progress=false",
+        "dataset.num_sequences=2", "dataset.seconds=[3.0,5.0]", "dataset.people=[2,2]",
+        f"results_dir={tmp_path}/results", *extra], output_dir=tmp_path)
+
+
+def test_optimize_runs_every_method_writes_results_and_skips_on_rerun(tmp_path, tiny_ckpts):
+    from glamr.optimize import optimize
+
+    cfg = optimize_cfg(tmp_path, tiny_ckpts, ["dataset.num_sequences=1"])
+    summary = optimize(cfg)
+    methods = list(cfg.run)
+    assert summary["optimized"] == len(methods) and summary["skipped"] == 0
+    rep = summary["report"]
+    assert set(rep["methods"]) == set(methods)
+    for m in methods:
+        assert rep["methods"][m]["summary"]["G-MPJPE"] is not None
+    scene_dir = next((tmp_path / "cache" / "scenes").iterdir())
+    scenes = load_scene_dir(scene_dir)
+    for sc in scenes:
+        res = load_result(tmp_path / "results" / "glamr" / f"{sc.name}.npz", sc)  # validates shapes and finiteness
+        assert res.meta["losses"]["main"]["total"], "loss curves are saved"
+        assert len(res.meta["losses"]["main"]["total"]) == 50
+        assert np.isfinite(res.T_w2c).all()
+    assert (tmp_path / "metrics.md").is_file()
+    again = optimize(cfg)
+    assert again["optimized"] == 0 and again["skipped"] == len(methods)
+
+
+def test_shards_split_the_sequences(tmp_path, tiny_ckpts):
+    from glamr.optimize import optimize
+
+    a = optimize(optimize_cfg(tmp_path, tiny_ckpts, ["run=[cam_only]", "shard.count=2", "shard.index=0"]))
+    b = optimize(optimize_cfg(tmp_path, tiny_ckpts, ["run=[cam_only]", "shard.count=2", "shard.index=1"]))
+    assert a["optimized"] == 1 and b["optimized"] == 1
+    assert len(list((tmp_path / "results" / "cam_only").glob("*.npz"))) == 2
+
+
+def test_missing_checkpoint_is_one_line_exit_2(tmp_path):
+    r = subprocess.run([sys.executable, "optimize.py", f"infiller_ckpt={tmp_path}/none.ckpt",
+                        f"paths.log_dir={tmp_path}", f"paths.cache_dir={tmp_path}/c", "hydra.run.dir=" + str(tmp_path)],
+                       cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "infiller_ckpt" in lines[0] and "train.py model=infiller" in lines[0]
+
+
+def test_bad_stage_weight_names_the_key(tmp_path, tiny_ckpts):
+    from hydra.errors import HydraException
+
+    with pytest.raises(HydraException, match="l3d"):
+        optimize_cfg(tmp_path, tiny_ckpts, ["optim.stages.0.weights.l3d=1"])
+    with pytest.raises(ValueError, match="l3d"):
+        Stage.from_config({"name": "s", "weights": {"l3d": 1.0}})
+    with pytest.raises(ValueError, match="cameras"):
+        Stage.from_config({"name": "s", "vars": ["cameras"]})
+
+
+def robustness_scene(tmp_path, tiny_ckpts):
+    """The synthetic scene with an all-occluded person, a one-frame track, NaN keypoints, zero confidence."""
+    from glamr.scenes.datasets import load_dataset
+
+    cfg = optimize_cfg(tmp_path, tiny_ckpts, ["dataset.num_sequences=1", "dataset.people=[3,3]"])
+    sc = load_dataset(cfg.dataset, cfg.body, None)[0]
+    p0, p1, p2 = sc.persons
+    p1.vis[:] = False  # never visible
+    keep = slice(0, 1)  # a single-frame track
+    for k in ("frames", "bbox", "vis", "est_body_pose", "est_root_orient", "est_trans", "kp2d",
+              "gt_body_pose", "gt_root_orient", "gt_trans", "gt_joints"):
+        setattr(p2, k, getattr(p2, k)[keep])
+    p2.vis[:] = True
+    vis_idx = np.flatnonzero(p0.vis)
+    p0.kp2d[vis_idx[:5], :, :2] = np.nan
+    p0.kp2d[vis_idx[5:10], :, 2] = 0.0
+    return cfg, sc
+
+
+def test_degenerate_tracks_are_reported_and_results_stay_finite(tmp_path, tiny_ckpts):
+    from glamr.body import build_body_model
+    from glamr.optim.fitter import Stage as St
+    from glamr.optim.pipeline import MethodSpec, optimize_scene
+    from glamr.optimize import load_network
+
+    cfg, sc = robustness_scene(tmp_path, tiny_ckpts)
+    inf, traj = load_network(cfg, "infiller_ckpt"), load_network(cfg, "traj_pred_ckpt")
+    stages = [St("main", iters=10)]
+    res, info = optimize_scene(sc, build_body_model(cfg.body), MethodSpec("glamr"), stages, inf, traj,
+                               min_visible=1, progress=False)
+    assert [e["person"] for e in info["excluded"]] == [1]
+    f0, f2 = sc.persons[0].frames, sc.persons[2].frames
+    assert np.isfinite(res.joints[0, f0]).all() and np.isfinite(res.joints[2, f2]).all()
+    assert np.isnan(res.joints[1]).all()  # left out cleanly
+    assert np.isfinite(res.T_w2c).all()
+    # a larger minimum leaves the single-frame person out too
+    _, info2 = optimize_scene(sc, build_body_model(cfg.body), MethodSpec("glamr"), stages, inf, traj,
+                              min_visible=5, progress=False)
+    assert sorted(e["person"] for e in info2["excluded"]) == [1, 2]
+
+
+def tiny_inputs(P=1, F=20):
+    g = torch.Generator().manual_seed(0)
+    psi = torch.zeros(P, F, 10)
+    psi[..., 1] = 0.04
+    psi[..., 2] = 0.9
+    psi[..., 4] = 1.0
+    psi[..., 7] = 1.0
+    T = torch.eye(4).expand(F, 4, 4).clone()
+    T[:, 2, 3] = -5.0
+    return FitInputs(K=torch.tensor([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]),
+                     exists=torch.ones(P, F, dtype=torch.bool), vis=torch.ones(P, F, dtype=torch.bool),
+                     psi_hat=psi, body_joints=torch.randn(P, F, 24, 3, generator=g) * 0.3, j0=torch.zeros(P, 3),
+                     kp2d=torch.cat([torch.rand(P, F, 24, 2, generator=g) * 400, torch.ones(P, F, 24, 1)], -1),
+                     est_c_pelvis=torch.randn(P, F, 3, generator=g) + torch.tensor([0, 0, 5.0]),
+                     est_c_R=torch.eye(3).expand(P, F, 3, 3).clone(), T_c2w_init=T)
+
+
+def test_non_finite_loss_stops_the_stage_and_keeps_the_last_finite_state(monkeypatch):
+    import glamr.optim.fitter as fitter_mod
+
+    f = GlobalFitter(tiny_inputs(), progress=False)
+    calls = {"n": 0}
+    real = fitter_mod.camera_smoothness
+
+    def flaky(*a, **k):
+        calls["n"] += 1
+        v = real(*a, **k)
+        return v * float("nan") if calls["n"] == 6 else v
+
+    monkeypatch.setattr(fitter_mod, "camera_smoothness", flaky)
+    res = f.run([Stage("s", lr=1e-2, iters=20)])
+    assert "cam" in res.stopped["s"] and "iteration 5" in res.stopped["s"]
+    assert len(res.losses["s"]["total"]) == 5
+    assert torch.isfinite(res.joints).all() and torch.isfinite(res.T_w2c).all()
+
+
+def test_fitter_reduces_the_loss_and_is_vectorised_over_people():
+    f = GlobalFitter(tiny_inputs(P=2, F=30), progress=False)
+    res = f.run([Stage("s", lr=1e-2, iters=60)])
+    curve = res.losses["s"]["total"]
+    assert curve[-1] < curve[0]
+    assert res.joints.shape == (2, 30, 24, 3) and res.T_w2c.shape == (30, 4, 4)
+    assert max(res.losses["s"]["pen"]) >= 0.0
