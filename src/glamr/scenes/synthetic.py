@@ -24,6 +24,7 @@ camera's, so the record is exact.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -129,7 +130,9 @@ def _ema(x: np.ndarray, lag_frames: float) -> np.ndarray:
 def _follow_point(pelvis: np.ndarray, cam: Any, rng: np.random.Generator, fps: float) -> np.ndarray:
     """The point ``(F, 3)`` the camera follows; ``pelvis`` ``(P, F, 3)`` with NaN where a person is absent."""
     P, F, _ = pelvis.shape
-    centroid = np.nanmean(pelvis, axis=0)  # (F, 3), NaN where nobody exists
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centroid = np.nanmean(pelvis, axis=0)  # (F, 3), NaN where nobody exists
     if cam.follow == "group" or P == 1:
         target = centroid
     else:
