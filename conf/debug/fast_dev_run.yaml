@@ -3,3 +3,5 @@
 trainer:
   fast_dev_run: true
 logger: null
+callbacks:
+  lr_monitor: null  # needs a logger
