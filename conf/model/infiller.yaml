@@ -26,3 +26,5 @@ kl_weight: 1.0e-3
 # best-of-N sample error in validation / test
 num_samples: 5
 monitor: val/sample_pa_mpjpe
+# columns of a multirun's summary table (python train.py -m ... data.window=30,50,80)
+sweep_metrics: [test/sample_pa_mpjpe, test/recon_pa_mpjpe, test/slerp_pa_mpjpe]

@@ -11,6 +11,12 @@ net:
   lstm_layers: 2
   mlp_hidden: [512, 256]
   latent_dim: 128
+  # input features (joint offsets from the rest pose, joint velocities) and psi normalisation
+  joint_scale: 0.2
+  input_velocity: true
+  velocity_scale: 0.05
+  psi_offset: [0.0, 0.0, 0.9, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+  psi_scale: [0.03, 0.03, 0.1, 0.03, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05]
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true
@@ -18,3 +24,5 @@ optimizer:
 kl_weight: 1.0e-3
 num_samples: 5
 monitor: val/pos_err
+# columns of a multirun's summary table
+sweep_metrics: [test/pos_err, test/final_pos_err, test/heading_deg_err, test/straight_pos_err]

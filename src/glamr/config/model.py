@@ -41,6 +41,9 @@ class InfillerConfig:
     kl_weight: float = 1e-3
     num_samples: int = 5  # N of the best-of-N sample error
     monitor: str = "val/sample_pa_mpjpe"
+    # columns of a multirun's summary table (glamr.utils.sweep)
+    sweep_metrics: list[str] = field(default_factory=lambda: ["test/sample_pa_mpjpe", "test/recon_pa_mpjpe",
+                                                              "test/slerp_pa_mpjpe"])
 
 
 @dataclass
@@ -50,8 +53,14 @@ class TrajPredNetConfig:
     mlp_hidden: list[int] = field(default_factory=lambda: [512, 256])
     latent_dim: int = 128
     # psi = offset + scale * network output, per channel (dx, dy, z, dphi, eta6d) at 30 fps
-    psi_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.9, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    psi_scale: list[float] = field(default_factory=lambda: [0.03, 0.03, 0.1, 0.03, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3])
+    psi_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.9, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    psi_scale: list[float] = field(default_factory=lambda: [0.03, 0.03, 0.1, 0.03, 0.05, 0.05, 0.05, 0.05, 0.05,
+                                                            0.05])
+    # input features: joint offsets from the rest pose / joint_scale (m), and velocities / velocity_scale
+    # (m per frame) computed from the same joint positions
+    joint_scale: float = 0.2
+    input_velocity: bool = True
+    velocity_scale: float = 0.05
 
 
 @dataclass
@@ -65,6 +74,8 @@ class TrajPredConfig:
     kl_weight: float = 1e-3
     num_samples: int = 5
     monitor: str = "val/pos_err"
+    sweep_metrics: list[str] = field(default_factory=lambda: ["test/pos_err", "test/final_pos_err",
+                                                              "test/heading_deg_err", "test/straight_pos_err"])
 
 
 def register() -> None:

@@ -89,15 +89,23 @@ class QueryTransformer(nn.Module):
 
 
 class BiLSTM(nn.Module):
-    """Bidirectional LSTM ``(B, T, in_dim) -> (B, T, 2 * hidden)``; padded frames are skipped when masked."""
+    """Bidirectional LSTM ``(B, T, in_dim) -> (B, T, 2 * hidden)``; padded frames are skipped when masked.
 
-    def __init__(self, in_dim: int, hidden: int = 256, num_layers: int = 2, dropout: float = 0.0) -> None:
+    ``norm=True`` layer-normalises the outputs (LSTM outputs start tiny; stacked blocks otherwise train slowly).
+    """
+
+    def __init__(self, in_dim: int, hidden: int = 256, num_layers: int = 2, dropout: float = 0.0,
+                 norm: bool = True) -> None:
         super().__init__()
         self.lstm = nn.LSTM(in_dim, hidden, num_layers=num_layers, batch_first=True, bidirectional=True,
                             dropout=dropout if num_layers > 1 else 0.0)
+        self.norm = nn.LayerNorm(2 * hidden) if norm else nn.Identity()
         self.out_dim = 2 * hidden
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        return self.norm(self._run(x, mask))
+
+    def _run(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
         if mask is None or bool(mask.all()):
             return self.lstm(x)[0]
         lengths = mask.sum(-1).clamp(min=1).cpu()

@@ -133,10 +133,12 @@ class InfillerModule(L.LightningModule):
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 50,
                  default_window: int = 50, context_frac: float = 0.2, lookahead_frac: float = 0.2,
                  optimizer: dict | None = None, kl_weight: float = 1e-3, num_samples: int = 5,
-                 monitor: str = "val/sample_pa_mpjpe") -> None:
+                 monitor: str = "val/sample_pa_mpjpe",
+                 sweep_metrics: list[str] | None = None) -> None:
         super().__init__()
         body = _plain(body)
         net = _plain(net) or {}
+        sweep_metrics = list(_plain(sweep_metrics) or [])
         optimizer = _plain(optimizer) or {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
         self.save_hyperparameters()
         self.body = build_body_model(body)

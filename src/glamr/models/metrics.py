@@ -26,22 +26,22 @@ def pa_mpjpe(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
 
 def root_errors(pred_trans: torch.Tensor, pred_R: torch.Tensor, gt_trans: torch.Tensor, gt_R: torch.Tensor,
                 mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-    """Root-trajectory errors per sequence ``(B,)`` of trajectories already aligned at frame 0.
+    """Root-trajectory errors per sequence ``(...)`` of trajectories already aligned at frame 0.
 
-    ``*_trans (B, T, 3)``, ``*_R (B, T, 3, 3)``, ``mask (B, T)`` True = real frame.
+    ``*_trans (..., T, 3)``, ``*_R (..., T, 3, 3)``, ``mask (..., T)`` True = real frame.
     Returns mean / final root position error (m), heading error (deg), root height error (m).
     """
     if mask is None:
-        mask = torch.ones(gt_trans.shape[:2], dtype=torch.bool, device=gt_trans.device)
+        mask = torch.ones(gt_trans.shape[:-1], dtype=torch.bool, device=gt_trans.device)
     w = mask.to(gt_trans.dtype)
     n = w.sum(-1).clamp(min=1)
     pos = (pred_trans - gt_trans).norm(dim=-1)
-    last = (mask.long().sum(-1) - 1).clamp(min=0)
+    last = (mask.long().sum(-1, keepdim=True) - 1).clamp(min=0)
     dphi = wrap_angle(heading_angle(pred_R) - heading_angle(gt_R)).abs() * (180.0 / math.pi)
     dz = (pred_trans[..., 2] - gt_trans[..., 2]).abs()
     return {
         "pos": (pos * w).sum(-1) / n,
-        "final_pos": pos.gather(1, last[:, None]).squeeze(1),
+        "final_pos": pos.gather(-1, last).squeeze(-1),
         "heading_deg": (dphi * w).sum(-1) / n,
         "height": (dz * w).sum(-1) / n,
     }

@@ -42,8 +42,9 @@ __all__ = ["TrajPredNet", "TrajPredModule", "predict_trajectory", "canonicalize"
 
 NUM_JOINTS = 24
 # Representation constants of psi at 30 fps: offset and scale that bring every channel to ~unit range.
-PSI_OFFSET = (0.0, 0.0, 0.9, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-PSI_SCALE = (0.03, 0.03, 0.1, 0.03, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3)
+# (eta's offset is the 6D of a body standing upright facing the heading: body y -> world z, body z -> world y)
+PSI_OFFSET = (0.0, 0.0, 0.9, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+PSI_SCALE = (0.03, 0.03, 0.1, 0.03, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
 DPHI = 3
 
 
@@ -63,17 +64,25 @@ def psi_to_global(psi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 class TrajPredNet(CVAE):
-    """CVAE: ``cond`` = dict ``joints (B, T, 72)``, ``pad (B, T)``; ``target`` = normalised psi ``(B, T, 10)``."""
+    """CVAE: ``cond`` = dict ``joints (B, T, 24, 3)`` local joints, ``rest (B, 24, 3)`` rest-pose joints,
+    ``pad (B, T)``; ``target`` = normalised psi ``(B, T, 10)``.
+
+    Per-frame input features: the joints' offsets from the rest pose divided by ``joint_scale`` and, with
+    ``input_velocity``, their velocities (central differences, in units of ``velocity_scale`` per frame).
+    """
 
     def __init__(self, lstm_hidden: int = 256, lstm_layers: int = 2, mlp_hidden: Sequence[int] = (512, 256),
                  latent_dim: int = 128, kl_weight: float = 1e-3,
-                 psi_offset: Sequence[float] = PSI_OFFSET, psi_scale: Sequence[float] = PSI_SCALE) -> None:
+                 psi_offset: Sequence[float] = PSI_OFFSET, psi_scale: Sequence[float] = PSI_SCALE,
+                 joint_scale: float = 0.2, input_velocity: bool = True, velocity_scale: float = 0.05) -> None:
         super().__init__(latent_dim, kl_weight)
+        self.joint_scale, self.velocity_scale = float(joint_scale), float(velocity_scale)
+        self.input_velocity = bool(input_velocity)
         self.register_buffer("psi_offset", torch.tensor(list(psi_offset), dtype=torch.float32), persistent=False)
         self.register_buffer("psi_scale", torch.tensor(list(psi_scale), dtype=torch.float32), persistent=False)
         feat = int(mlp_hidden[-1])
         # context: local joints -> token MLP -> BiLSTM
-        self.ctx_mlp = MLP(NUM_JOINTS * 3, mlp_hidden)
+        self.ctx_mlp = MLP(NUM_JOINTS * 3 * (2 if self.input_velocity else 1), mlp_hidden)
         self.ctx_lstm = BiLSTM(feat, lstm_hidden, lstm_layers)
         ctx = self.ctx_lstm.out_dim
         # prior p(v | motion): BiLSTM -> token MLP -> mean pool -> Gaussian
@@ -88,6 +97,9 @@ class TrajPredNet(CVAE):
         # decoder: (context, v) per frame -> BiLSTM -> token MLP -> psi
         self.dec_lstm = BiLSTM(ctx + latent_dim, lstm_hidden, lstm_layers)
         self.dec_mlp = MLP(self.dec_lstm.out_dim, mlp_hidden, PSI_DIM)
+        last = self.dec_mlp.net[-1]
+        nn.init.zeros_(last.weight)  # start at psi = psi_offset
+        nn.init.zeros_(last.bias)
 
     # normalisation of psi
     def normalize(self, psi: torch.Tensor) -> torch.Tensor:
@@ -96,9 +108,24 @@ class TrajPredNet(CVAE):
     def denormalize(self, x: torch.Tensor) -> torch.Tensor:
         return x * self.psi_scale + self.psi_offset
 
+    def features(self, joints: torch.Tensor, rest: torch.Tensor | None) -> torch.Tensor:
+        """Per-frame input features ``(B, T, F)`` of local joints ``(B, T, 24, 3)``."""
+        d = joints if rest is None else joints - rest[:, None]
+        feats = [d.flatten(-2) / self.joint_scale]
+        if self.input_velocity:
+            if joints.shape[1] > 1:
+                p = torch.cat([joints[:, :1], joints, joints[:, -1:]], dim=1)
+                v = (p[:, 2:] - p[:, :-2]) * 0.5
+                v[:, 0], v[:, -1] = v[:, 0] * 2, v[:, -1] * 2  # one-sided at the ends
+            else:
+                v = torch.zeros_like(joints)
+            feats.append(v.flatten(-2) / self.velocity_scale)
+        return torch.cat(feats, dim=-1)
+
     def context(self, cond: dict[str, torch.Tensor]) -> torch.Tensor:
         if "ctx" not in cond:
-            cond["ctx"] = self.ctx_lstm(self.ctx_mlp(cond["joints"]), cond.get("pad"))
+            x = self.features(cond["joints"], cond.get("rest"))
+            cond["ctx"] = self.ctx_lstm(self.ctx_mlp(x), cond.get("pad"))
         return cond["ctx"]
 
     def prior(self, cond: dict[str, torch.Tensor]) -> DiagGaussian:
@@ -130,11 +157,15 @@ class TrajPredNet(CVAE):
         return per.mean(), terms
 
 
-def make_cond(joints_local: torch.Tensor, pad: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-    j = joints_local.reshape(*joints_local.shape[:2], NUM_JOINTS * 3)
+def make_cond(joints_local: torch.Tensor, rest: torch.Tensor | None = None, pad: torch.Tensor | None = None
+              ) -> dict[str, torch.Tensor]:
+    """Condition from local joints ``(B, T, 24, 3)``, rest joints ``(B, 24, 3)``, ``pad (B, T)``."""
     if pad is None:
-        pad = torch.ones(j.shape[:2], dtype=torch.bool, device=j.device)
-    return {"joints": j, "pad": pad.bool()}
+        pad = torch.ones(joints_local.shape[:2], dtype=torch.bool, device=joints_local.device)
+    cond = {"joints": joints_local, "pad": pad.bool()}
+    if rest is not None:
+        cond["rest"] = rest.expand(joints_local.shape[0], *rest.shape[-2:])
+    return cond
 
 
 class TrajPredModule(L.LightningModule):
@@ -142,10 +173,12 @@ class TrajPredModule(L.LightningModule):
 
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 100,
                  default_window: int = 100, optimizer: dict | None = None, kl_weight: float = 1e-3,
-                 num_samples: int = 5, monitor: str = "val/pos_err") -> None:
+                 num_samples: int = 5, monitor: str = "val/pos_err",
+                 sweep_metrics: list[str] | None = None) -> None:
         super().__init__()
         body = _plain(body)
         net = _plain(net) or {}
+        sweep_metrics = list(_plain(sweep_metrics) or [])
         optimizer = _plain(optimizer) or {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-4}
         self.save_hyperparameters()
         self.body = build_body_model(body)
@@ -160,7 +193,7 @@ class TrajPredModule(L.LightningModule):
     def batch_cond(self, batch: dict[str, torch.Tensor]) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor]:
         trans, R = canonicalize(batch["trans"], aa_to_matrix(batch["root_orient"]))
         psi = global_to_ego(trans, R)
-        cond = make_cond(batch["joints_local"], batch.get("pad_mask"))
+        cond = make_cond(batch["joints_local"], self.body.rest_joints(batch.get("betas")), batch.get("pad_mask"))
         return cond, self.net.normalize(psi), trans, R
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
@@ -267,7 +300,8 @@ def predict_trajectory(model: TrajPredModule, body_pose: Any, betas: Any = None,
     model.net.eval()
     try:
         joints = model.body(pose, betas=betas).joints  # (B, T, 24, 3), no root rotation / translation
-        cond = make_cond(joints)
+        rest = model.body.rest_joints(None if betas is None else betas[:, 0]).to(joints.dtype)
+        cond = make_cond(joints, rest.reshape(-1, NUM_JOINTS, 3))
         S = 1 if mean else int(num_samples)
         psi = model.net.sample(cond, S, generator=generator, mean=mean).reshape(S, B, T, PSI_DIM)
         psi = model.net.denormalize(psi)

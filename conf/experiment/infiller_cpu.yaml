@@ -1,0 +1,24 @@
+# @package _global_
+# Motion infiller trained in a few minutes on a 2-core CPU on the embedded synthetic motion:
+#   python train.py experiment=infiller_cpu
+# The paper-sized network (conf/model/infiller.yaml) costs ~1.9 s per batch of 64 windows on one CPU
+# core (measured), i.e. ~100 steps in 3 minutes; this file shrinks the network (same architecture) and
+# sets a schedule of ~1,000 steps. The paper's sizes and schedule: experiment=infiller_paper (GPU).
+defaults:
+  - override /model: infiller
+model:
+  net:
+    d_model: 64
+    nhead: 4
+    num_layers: 2
+    ff_dim: 128
+    dropout: 0.1
+    mlp_hidden: [128, 64]
+    latent_dim: 32
+data:
+  batch_size: 32
+  frames_per_epoch: 80000
+  val_windows: 128
+trainer:
+  max_epochs: 20
+  log_every_n_steps: 10

@@ -1,0 +1,116 @@
+"""Trajectory predictor, its baselines and the infill -> predict pipeline (tiny sizes, random tensors)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from glamr.geometry import aa_to_matrix, ego_to_global, global_to_ego, heading_angle, rot_z
+from glamr.models.baselines import standing_still, walk_straight
+from glamr.models.infiller import InfillerModule
+from glamr.models.metrics import root_errors
+from glamr.models.pipeline import infill_and_predict
+from glamr.models.traj_pred import TrajPredModule, canonicalize, predict_trajectory, psi_to_global
+
+torch.set_num_threads(1)
+
+TINY = dict(lstm_hidden=8, lstm_layers=2, mlp_hidden=[16, 8], latent_dim=4)
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    return TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, num_samples=2).eval()
+
+
+def _traj(B=2, T=30):
+    g = torch.Generator().manual_seed(3)
+    root = torch.randn(B, T, 3, generator=g) * 0.2 + torch.tensor([math.pi / 2, 0.0, 0.0])
+    trans = torch.cumsum(torch.randn(B, T, 3, generator=g) * 0.03, dim=1) + torch.tensor([2.0, -1.0, 0.9])
+    return trans, aa_to_matrix(root)
+
+
+def test_canonicalize_starts_at_origin_heading_zero():
+    trans, R = _traj()
+    t, Rc = canonicalize(trans, R)
+    assert torch.allclose(t[:, 0, :2], torch.zeros(2, 2), atol=1e-6)
+    assert torch.allclose(heading_angle(Rc[:, 0]), torch.zeros(2), atol=1e-5)
+    assert torch.allclose(t[..., 2], trans[..., 2], atol=1e-6)  # height kept
+    psi = global_to_ego(t, Rc)
+    assert torch.allclose(psi[:, 0, [0, 1, 3]], torch.zeros(2, 3), atol=1e-5)
+    t2, R2 = psi_to_global(psi)
+    assert torch.allclose(t2, t, atol=1e-4) and torch.allclose(R2, Rc, atol=1e-4)
+    # invariant to a world yaw + planar shift
+    Q = rot_z(torch.tensor(0.7))
+    t3, R3 = canonicalize(trans @ Q.T + torch.tensor([5.0, 3.0, 0.0]), Q @ R)
+    assert torch.allclose(t3, t, atol=1e-4) and torch.allclose(R3, Rc, atol=1e-4)
+
+
+def test_training_step_and_metrics(model):
+    trans, R = _traj()
+    B, T = trans.shape[:2]
+    pose = torch.randn(B, T, 23, 3) * 0.2
+    from glamr.geometry import matrix_to_aa
+    batch = {"body_pose": pose, "root_orient": matrix_to_aa(R), "trans": trans,
+             "joints_local": model.body(pose).joints, "pad_mask": torch.ones(B, T, dtype=torch.bool)}
+    model.train()
+    cond, target, _, _ = model.batch_cond(batch)
+    out = model.net(cond, target)
+    out.loss.backward()
+    assert torch.isfinite(out.loss) and {"psi_xy", "psi_dphi", "kl"} <= set(out.terms)
+    model.zero_grad()
+    model.eval()
+    model._eval_step(batch, 0, "val", model.val_metrics)
+    assert all(math.isfinite(float(m.compute())) for m in model.val_metrics.values())
+
+
+def test_heading_loss_on_the_circle(model):
+    net = model.net
+    target = torch.zeros(1, 4, 10)
+    pred = target.clone()
+    pred[..., 3] = 2 * math.pi / float(net.psi_scale[3])  # a full turn is no error
+    loss, terms = net.reconstruction_loss(pred, target, {"pad": torch.ones(1, 4, dtype=torch.bool)})
+    assert float(terms["psi_dphi"]) < 1e-6
+
+
+def test_predict_shapes(model):
+    pose = torch.randn(40, 23, 3) * 0.2
+    out = predict_trajectory(model, pose, num_samples=3, seed=0)
+    assert out["psi"].shape == (3, 40, 10) and out["trans"].shape == (3, 40, 3) and out["R"].shape == (3, 40, 3, 3)
+    assert torch.allclose(out["trans"][:, 0, :2], torch.zeros(3, 2))
+    t, R = ego_to_global(out["psi"])
+    assert torch.allclose(t, out["trans"])
+    out = predict_trajectory(model, pose[None].repeat(2, 1, 1, 1), betas=torch.zeros(4), mean=True)
+    assert out["psi"].shape == (1, 2, 40, 10)
+    assert torch.allclose(out["psi"][0, 0], out["psi"][0, 1], atol=1e-5)
+
+
+def test_trajectory_baselines_and_errors():
+    T = 11
+    t = torch.zeros(1, T, 3)
+    t[0, :, 1] = torch.arange(T) * 0.1  # walking along +y = heading 0
+    t[..., 2] = 0.9
+    # body y up -> world z, body z (forward) -> world y
+    R = (rot_z(torch.tensor(math.pi)) @ aa_to_matrix(torch.tensor([math.pi / 2, 0.0, 0.0]))).expand(1, T, 3, 3)
+    assert abs(float(heading_angle(R[0, 0]))) < 1e-5
+    st, sR = walk_straight(t, R)
+    assert torch.allclose(st, t, atol=1e-5)
+    e = root_errors(st, sR, t, R)
+    assert float(e["pos"]) < 1e-5 and float(e["heading_deg"]) < 1e-3
+    still = root_errors(*standing_still(t, R), t, R)
+    assert abs(float(still["final_pos"]) - 1.0) < 1e-5 and abs(float(still["pos"]) - 0.5) < 1e-5
+
+
+def test_infill_and_predict(model):
+    inf = InfillerModule(body={"name": "skeleton"}, window=20,
+                         net=dict(d_model=16, nhead=2, num_layers=1, ff_dim=32, mlp_hidden=[32, 16], latent_dim=8)).eval()
+    pose = torch.randn(50, 23, 3) * 0.3
+    vis = torch.ones(50, dtype=torch.bool)
+    vis[12:33] = False
+    out = infill_and_predict(inf, model, pose, vis, num_samples=2, seed=0)
+    assert out["body_pose"].shape == (2, 50, 23, 3) and out["psi"].shape == (2, 50, 10)
+    assert out["trans"].shape == (2, 50, 3) and out["root_orient"].shape == (2, 50, 3)
+    assert torch.equal(out["body_pose"][:, vis], pose[vis].expand(2, -1, -1, -1))
+    det = infill_and_predict(inf, model, pose, vis, mean=True)
+    assert det["psi"].shape == (1, 50, 10)
