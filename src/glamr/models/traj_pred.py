@@ -38,7 +38,8 @@ from .cvae import CVAE, DiagGaussian, GaussianHead
 from .infiller import _plain
 from .metrics import WeightedMean, root_errors
 
-__all__ = ["TrajPredNet", "TrajPredModule", "predict_trajectory", "canonicalize", "psi_to_global"]
+__all__ = ["TrajPredNet", "TrajPredModule", "predict_trajectory", "evaluate_sequences", "canonicalize",
+           "psi_to_global"]
 
 NUM_JOINTS = 24
 # Representation constants of psi at 30 fps: offset and scale that bring every channel to ~unit range.
@@ -244,8 +245,19 @@ class TrajPredModule(L.LightningModule):
 
     def on_test_epoch_end(self) -> None:
         table = {r: {e: float(self.test_metrics[f"{r}_{e}"].compute()) for e in self.errs} for r in self.rows}
+        seq_table = None
+        # whole held-out sequences, when the data module exposes its prepared test split (MotionDataModule)
+        splits = getattr(getattr(self.trainer, "datamodule", None), "splits", None)
+        if isinstance(splits, dict) and "test" in splits and hasattr(splits["test"], "offsets"):
+            seq_table = evaluate_sequences(self, splits["test"])
+            for r, errs in seq_table.items():
+                for e, v in errs.items():
+                    self.log(f"test/seq_{e}_err" if r == "model" else f"test/seq_{r}_{e}_err", v)
         if self.trainer is None or self.trainer.is_global_zero:
             print(format_table(table, int(self.hparams.window), int(self.hparams.num_samples)))
+            if seq_table:
+                print(format_table(seq_table, 0, int(self.hparams.num_samples),
+                                   title="Root trajectory errors over whole test sequences (aligned at frame 0)"))
 
     def configure_optimizers(self) -> Any:
         opt = hydra.utils.instantiate(self.hparams.optimizer, _convert_="all")
@@ -256,11 +268,42 @@ class TrajPredModule(L.LightningModule):
         return predict_trajectory(self, body_pose, **kwargs)
 
 
+@torch.no_grad()
+def evaluate_sequences(model: TrajPredModule, arrays: Any, max_frames: int | None = None) -> dict[str, dict[str, float]]:
+    """Errors over whole sequences of a prepared split (``glamr.data.cache.MotionArrays``), frame-weighted.
+
+    Rows: ``model`` (prior mean), ``still``, ``straight``; columns as :func:`glamr.models.metrics.root_errors`.
+    """
+    sums: dict[str, dict[str, float]] = {r: {} for r in ("model", "still", "straight")}
+    total = 0.0
+    dev = next(model.net.parameters()).device
+    for i in range(arrays.num_sequences):
+        a, b = int(arrays.offsets[i]), int(arrays.offsets[i + 1])
+        if max_frames:
+            b = min(b, a + max_frames)
+        if b - a < 2:
+            continue
+        as_t = lambda x: torch.as_tensor(np.asarray(x[a:b]), dtype=torch.float32, device=dev)[None]  # noqa: E731
+        gt_t, gt_R = canonicalize(as_t(arrays.trans), aa_to_matrix(as_t(arrays.root_orient)))
+        betas = torch.as_tensor(np.asarray(arrays.betas[i]), dtype=torch.float32, device=dev)
+        pred = predict_trajectory(model, as_t(arrays.body_pose)[0], betas=betas, mean=True)
+        rows = {"model": root_errors(pred["trans"], pred["R"], gt_t, gt_R),
+                "still": root_errors(*standing_still(gt_t, gt_R), gt_t, gt_R),
+                "straight": root_errors(*walk_straight(gt_t, gt_R), gt_t, gt_R)}
+        n = float(b - a)
+        total += n
+        for r, errs in rows.items():
+            for e, v in errs.items():
+                sums[r][e] = sums[r].get(e, 0.0) + float(v.reshape(-1)[0]) * n
+    return {r: {e: v / max(total, 1.0) for e, v in errs.items()} for r, errs in sums.items()}
+
+
 def format_table(table: dict[str, dict[str, float]], window: int, num_samples: int, title: str | None = None) -> str:
     names = {"model": "CVAE (prior mean)", "recon": "CVAE reconstruction (posterior)",
              "best": f"CVAE best-of-{num_samples}", "still": "baseline: standing still",
              "straight": "baseline: straight at mean speed"}
     head = title or f"Root trajectory errors over {window}-frame windows (aligned at frame 0)"
+    table = {r: e for r, e in table.items() if e}
     lines = [head, f"{'':<34}{'mean pos (m)':>13}{'final pos (m)':>14}{'heading (deg)':>14}{'height (m)':>11}"]
     for r, e in table.items():
         lines.append(f"{names.get(r, r):<34}{e['pos']:13.3f}{e['final_pos']:14.3f}{e['heading_deg']:14.2f}"
