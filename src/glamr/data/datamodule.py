@@ -3,8 +3,9 @@
 Training windows are drawn at random, each sequence in proportion to its length and the start uniformly
 within it; an "epoch" is ``frames_per_epoch`` frames (``frames_per_epoch // window`` windows). Every
 window is decoded from an integer key with its own RNG (``sample_rng(seed, split, key)``), so batches do
-not depend on the number of workers and DDP ranks (Lightning shards the key sampler) see different
-windows. Validation / test windows tile the held-out sequences (at most ``val_windows`` / ``test_windows``,
+not depend on the number of workers. Under DDP the key sampler shards itself by rank (it is a
+``DistributedSampler``, so Lightning leaves it as it is): every rank draws different windows and
+``frames_per_epoch`` is the total over all ranks. Validation / test windows tile the held-out sequences (at most ``val_windows`` / ``test_windows``,
 evenly chosen) with fixed occlusion masks.
 
 Batch (B windows of T = ``window`` frames), float32 unless noted:
@@ -24,7 +25,7 @@ import lightning as L
 import numpy as np
 import roma
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from ..geometry import matrix_to_rot6d
 from ..utils.errors import UserError
@@ -46,29 +47,28 @@ def _passthrough(batch: Any) -> Any:
     return batch
 
 
-class KeySampler(Sampler[int]):
-    """Yields ``num_samples`` window keys per epoch, distinct across epochs (``epoch * num_samples + i``).
+class KeySampler(DistributedSampler):
+    """Yields window keys, ``num_samples`` per epoch over all ranks, distinct across epochs and ranks.
 
-    Lightning calls :meth:`set_epoch`; without it each new iteration moves on to the next epoch's keys.
+    Epoch ``e`` holds the keys ``[e * total, (e + 1) * total)`` (``total``: ``num_samples`` rounded up to a
+    multiple of ``num_replicas``); rank ``r`` takes every ``num_replicas``-th of them from ``r``, so every rank
+    yields ``ceil(num_samples / num_replicas)`` keys. A ``DistributedSampler`` so that Lightning does not wrap
+    it again. Lightning calls :meth:`set_epoch`; without it each new iteration moves on to the next epoch.
     """
 
-    def __init__(self, num_samples: int) -> None:
-        self.num_samples = int(num_samples)
-        self.epoch = 0
+    def __init__(self, num_samples: int, num_replicas: int = 1, rank: int = 0) -> None:
+        super().__init__(range(int(num_samples)), num_replicas=int(num_replicas), rank=int(rank), shuffle=False)
         self._used: int | None = None
 
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
-
     def __len__(self) -> int:
-        return self.num_samples
+        return self.num_samples  # per rank (DistributedSampler: ceil(num_samples / num_replicas))
 
     def __iter__(self) -> Iterator[int]:
         if self._used == self.epoch:
             self.epoch += 1
         self._used = self.epoch
-        base = self.epoch * self.num_samples
-        return iter(range(base, base + self.num_samples))
+        base = self.epoch * self.total_size
+        return iter(range(base + self.rank, base + self.total_size, self.num_replicas))
 
 
 class WindowDataset(Dataset):
@@ -261,10 +261,18 @@ class MotionDataModule(L.LightningDataModule):
 
     def _loader(self, split: str) -> DataLoader:
         ds = self.dataset(split)
-        sampler = KeySampler(len(ds)) if split == "train" else None
+        sampler = KeySampler(len(ds), *self._replicas()) if split == "train" else None
         return DataLoader(ds, batch_size=self.batch_size, sampler=sampler, shuffle=False,
                           num_workers=self.num_workers, collate_fn=_passthrough, pin_memory=self.pin_memory,
                           persistent_workers=self.num_workers > 0, drop_last=False)
+
+    def _replicas(self) -> tuple[int, int]:
+        """``(world size, global rank)`` of the trainer (or of ``torch.distributed``); ``(1, 0)`` alone."""
+        if self.trainer is not None:
+            return int(self.trainer.world_size), int(self.trainer.global_rank)
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            return torch.distributed.get_world_size(), torch.distributed.get_rank()
+        return 1, 0
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train")
