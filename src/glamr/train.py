@@ -77,16 +77,17 @@ def train(cfg: DictConfig) -> dict[str, float]:
             trainer.test(model=model, datamodule=datamodule, ckpt_path=best if best else None, weights_only=False)
             metrics.update(_floats(trainer.callback_metrics))
         best = _best_checkpoint(trainer)
-        if best and cfg.get("export_ckpt"):
-            dst = Path(cfg.export_ckpt)
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            tmp = dst.with_suffix(".tmp")
-            shutil.copyfile(best, tmp)
-            tmp.replace(dst)
-            log.info("exported %s -> %s", best, dst)
-        summary = {"metrics": metrics, "best_ckpt": best, "output_dir": str(out_dir),
-                   "overrides": _overrides()}
-        write_json_atomic(out_dir / "metrics.json", summary)
+        if trainer.is_global_zero:  # under DDP (strategy=ddp, Slurm) every rank runs this: one writes
+            if best and cfg.get("export_ckpt"):
+                dst = Path(cfg.export_ckpt)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                tmp = dst.with_suffix(".tmp")
+                shutil.copyfile(best, tmp)
+                tmp.replace(dst)
+                log.info("exported %s -> %s", best, dst)
+            summary = {"metrics": metrics, "best_ckpt": best, "output_dir": str(out_dir),
+                       "overrides": _overrides()}
+            write_json_atomic(out_dir / "metrics.json", summary)
     finally:
         for lg in loggers:
             _close_logger(lg)
