@@ -27,6 +27,7 @@ tell this estimator from any other (HybrIK, 4D-Humans, ... can write the same sc
 from __future__ import annotations
 
 import logging
+from dataclasses import asdict
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -36,6 +37,7 @@ from ..body import JOINT_INDEX as J
 from ..body import BodyModel
 from ..geometry import matrix_to_aa, matrix_to_rot6d, rot6d_to_matrix
 from ..scenes.record import PersonTrack, SceneRecord
+from .config import PoseConfig
 from .detect import MP_INDEX as M
 from .track import Track, TrackSet
 
@@ -44,18 +46,8 @@ log = logging.getLogger(__name__)
 __all__ = ["KP_FROM_LANDMARKS", "DIRECTION_PAIRS", "landmarks_to_kp2d", "ray_rotation", "solve_translation",
            "smooth_series", "fit_track", "fit_scene", "DEFAULT_POSE_CFG"]
 
-DEFAULT_POSE_CFG: dict[str, Any] = dict(
-    iters=150,  # rotation fit (step 2)
-    refine_iters=100,  # joint refinement (step 4), 0 to skip
-    lr=0.05,
-    prior_weight=0.02,  # pose prior on joints the landmarks constrain
-    free_prior_weight=0.5,  # pose prior on joints they do not (spine split, collars, hands, toes)
-    smooth_weight=2.0,  # temporal smoothness of the rotations (per frame at 30 fps)
-    head_weight=0.3,
-    trans_smooth=[5.0, 5.0, 50.0],  # second-difference penalty of T~ (x, y, z), at 30 fps
-    reproj_weight=1.0,
-    min_conf=0.3,  # keypoints below this visibility are left out of the fits
-)
+#: the defaults of ``pose.*`` in conf/video.yaml
+DEFAULT_POSE_CFG: dict[str, Any] = asdict(PoseConfig())
 
 # --- SMPL joint <- MediaPipe landmark(s): (smpl joint, landmarks averaged, confident?) --------------------
 KP_FROM_LANDMARKS: tuple[tuple[str, tuple[str, ...], bool], ...] = (
@@ -282,9 +274,12 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
     vis = torch.as_tensor(np.asarray(track.vis, bool))
     T = vis.shape[0]
     Kt = torch.as_tensor(np.asarray(K), dtype=dt)
-    lm2d = torch.as_tensor(np.asarray(track.lm2d), dtype=dt)
-    lmw = torch.as_tensor(np.asarray(track.lmw), dtype=dt)
-    kp2d_np = landmarks_to_kp2d(track.lm2d, track.vis)
+    lm2d_np, lmw_np = np.array(track.lm2d, np.float32), np.array(track.lmw, np.float32)
+    bad = ~(np.isfinite(lm2d_np).all(-1) & np.isfinite(lmw_np).all(-1))  # (T, 33) a landmark with a NaN
+    lm2d_np[bad], lmw_np[bad] = 0.0, 0.0
+    lm2d = torch.as_tensor(lm2d_np)
+    lmw = torch.as_tensor(lmw_np)
+    kp2d_np = landmarks_to_kp2d(lm2d_np, track.vis)
     kp2d_np[..., 2] = np.where(kp2d_np[..., 2] >= float(c["min_conf"]), kp2d_np[..., 2], 0.0)
     kp2d = torch.as_tensor(kp2d_np)
     n_betas = int(getattr(body, "num_betas", 0) or 0)

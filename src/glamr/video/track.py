@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -28,6 +28,7 @@ import numpy as np
 
 from ..utils.errors import UserError
 from ..utils.io import save_npz_atomic
+from .config import TrackConfig
 from .detect import BODY_LANDMARKS, HogDetector, LandmarkResult, PoseLandmarker, box_iou, person_box_from_landmarks
 
 log = logging.getLogger(__name__)
@@ -35,22 +36,8 @@ log = logging.getLogger(__name__)
 __all__ = ["Track", "TrackSet", "KalmanBox", "SortTracker", "track_video", "save_tracks", "load_tracks",
            "DEFAULT_TRACK_CFG"]
 
-#: tracking settings (``track`` in conf/video.yaml)
-DEFAULT_TRACK_CFG: dict[str, Any] = dict(
-    detect_every=4,  # HOG every N frames
-    detect_max_side=640,  # HOG runs on the frame downscaled to this longer side
-    hog_min_score=0.3,
-    iou_match=0.2,  # minimum IoU of a detection with a track's predicted box
-    max_age=12,  # frames a track survives without any detection or landmark update
-    max_tracks=6,  # people followed at once (MediaPipe runs once per track and frame)
-    model_complexity=1,
-    crop_size=320,
-    crop_margin=1.15,
-    min_body_visibility=0.5,  # mean visibility of the 12 limb landmarks for a frame to count as visible
-    min_visible_frames=10,  # tracks with fewer visible frames are dropped
-    hog_to_person=0.62,  # person height / HOG box height (HOG windows have a margin around the person)
-    give_up_after=12,  # stop running MediaPipe on a track that never showed a body in this many tries
-)
+#: tracking settings (the defaults of ``track.*`` in conf/video.yaml)
+DEFAULT_TRACK_CFG: dict[str, Any] = asdict(TrackConfig())
 
 
 class KalmanBox:

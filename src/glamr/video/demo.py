@@ -1,0 +1,312 @@
+"""``python demo.py video=<file> [key=value ...]``: world-frame people and camera from your own video.
+
+Stages (each saves its output in ``out_dir`` and is reused on a rerun while its inputs and settings are
+unchanged; ``redo=<stage>`` reruns from a stage on):
+
+1. ``track``    -> ``tracks.npz``  people boxes, visibility, MediaPipe landmarks (:mod:`.track`)
+2. ``pose``     -> ``scene.npz``   the scene record: camera-frame pose and root, 2D keypoints (:mod:`.pose_fit`);
+                                   ``scene=<file>`` brings your own instead (any estimator, same format)
+3. ``optimize`` -> ``result.npz``  infiller + trajectory predictor + global optimization (:mod:`glamr.optim`)
+4. ``export``   -> ``bvh/person<k>.bvh``, ``overlay.mp4``, ``world_view.png``, ``world_view.mp4``,
+                   ``scene.viser`` (:mod:`.export`), and ``summary.json`` (timings, reprojection error,
+                   paths and distances)
+
+Configuration: ``conf/video.yaml`` with the schema :mod:`glamr.video.config`.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..utils.errors import MissingFileError, UserError
+from ..utils.io import write_json_atomic
+
+log = logging.getLogger(__name__)
+
+__all__ = ["run_video", "compose_video_config", "STAGES"]
+
+STAGES = ("track", "pose", "optimize", "export")
+ROOT = Path(__file__).resolve().parents[3]
+
+_TRAIN = {
+    "infiller_ckpt": ["model=infiller", "experiment=infiller_cpu"],
+    "traj_pred_ckpt": ["model=traj_pred", "experiment=traj_pred_cpu"],
+}
+
+
+def compose_video_config(overrides: Sequence[str] = (), video_stem: str = "video"):
+    """``conf/video.yaml`` composed with ``overrides`` (Hydra's compose API; a bad key is a UserError)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import OmegaConf
+
+    from ..config import config_dir, register_configs
+    from .config import register
+
+    register_configs()
+    register()
+    GlobalHydra.instance().clear()
+    ov = [f"video_stem={video_stem}", *overrides]
+    try:
+        with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+            cfg = compose(config_name="video", overrides=ov)
+    except Exception as e:  # noqa: BLE001 - Hydra's override/validation errors are the user's to fix
+        msg = str(e).strip().splitlines()
+        raise UserError(f"bad setting: {' '.join(m.strip() for m in msg if m.strip())}") from None
+    finally:
+        GlobalHydra.instance().clear()
+    OmegaConf.set_struct(cfg, True)
+    return cfg
+
+
+def _plain(node: Any) -> Any:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(node, resolve=True)
+
+
+def _sig(*parts: Any) -> str:
+    return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _file_sig(path: Path) -> dict[str, Any]:
+    st = path.stat()
+    return {"path": str(path.resolve()), "size": st.st_size, "mtime": int(st.st_mtime)}
+
+
+class _Stages:
+    """Bookkeeping of ``<out_dir>/stages.json``: which stage outputs are current."""
+
+    def __init__(self, out: Path, redo: str | None) -> None:
+        if redo is not None and redo not in STAGES:
+            raise UserError(f"redo={redo}: choose one of {list(STAGES)}")
+        self.file = out / "stages.json"
+        self.redo_from = STAGES.index(redo) if redo else len(STAGES)
+        try:
+            self.saved = json.loads(self.file.read_text()) if self.file.is_file() else {}
+        except ValueError:
+            self.saved = {}
+
+    def current(self, stage: str, sig: str, *outputs: Path) -> bool:
+        return (STAGES.index(stage) < self.redo_from and self.saved.get(stage) == sig
+                and all(p.is_file() for p in outputs))
+
+    def done(self, stage: str, sig: str) -> None:
+        self.saved[stage] = sig
+        write_json_atomic(self.file, self.saved)
+
+
+def _train_network(cfg: Any, key: str) -> None:
+    path = Path(str(cfg[key]))
+    cmd = [sys.executable, "train.py", *_TRAIN[key], f"export_ckpt={path.resolve()}", "logger=csv"]
+    print(f"==> {path} is missing: training it first (train_missing=false to stop instead)\n    "
+          + " ".join(cmd), flush=True)
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+    rc = subprocess.call(cmd, cwd=str(ROOT), env=env)
+    if rc != 0 or not path.is_file():
+        raise UserError(f"training {key} failed (exit {rc}); rerun the command above to see why")
+
+
+def _load_networks(cfg: Any) -> tuple[Any, Any]:
+    from ..optimize import load_network
+
+    for key in ("infiller_ckpt", "traj_pred_ckpt"):
+        if not Path(str(cfg[key])).is_file():
+            if not cfg.train_missing:
+                raise MissingFileError(cfg[key], key, "a trained network (make demo trains both)")
+            _train_network(cfg, key)
+    return load_network(cfg, "infiller_ckpt"), load_network(cfg, "traj_pred_ckpt")
+
+
+def _check_scene_matches(scene: Any, info: Any, path: Path) -> None:
+    w, h = (int(v) for v in scene.image_size)
+    if (w, h) != (info.width, info.height) or int(scene.num_frames) != info.num_frames:
+        raise UserError(f"scene={path}: made for a {w}x{h} video of {scene.num_frames} frames, but the video is "
+                        f"{info.width}x{info.height} with {info.num_frames} frames")
+
+
+def _check_length(video: Path, info: Any, window: int) -> None:
+    if info.num_frames < window:
+        raise UserError(f"{video}: {info.num_frames} frames ({info.num_frames / info.fps:.1f} s) is shorter than "
+                        f"one window of the motion infiller ({window} frames); use a longer clip")
+
+
+def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[str, Any]:
+    """Run every stage on one video; returns the summary (also written to ``<out_dir>/summary.json``)."""
+    import torch
+
+    from .detect import require_video_extra
+
+    t_start = time.perf_counter()
+    video = Path(video_path).expanduser()
+    cfg = compose_video_config(list(overrides), video_stem=video.stem or "video")
+    require_video_extra()
+    from omegaconf import OmegaConf
+
+    from ..body import build_body_model
+    from ..eval.results import load_result, save_result
+    from ..geometry import intrinsics_from_image_size
+    from ..optim.fitter import Stage
+    from ..optim.pipeline import MethodSpec, optimize_scene
+    from ..scenes.record import load_scene, save_scene
+    from . import export
+    from .frames import iter_frames, probe_video
+    from .pose_fit import fit_scene
+    from .track import TrackSet, load_tracks, save_tracks, track_video
+
+    torch.manual_seed(int(cfg.seed))
+    timings: dict[str, float] = {}
+    info = probe_video(video)  # unreadable file -> one line
+    out = Path(str(cfg.out_dir))
+    out.mkdir(parents=True, exist_ok=True)
+    stages = _Stages(out, cfg.redo)
+    print(f"{video}: {info.num_frames} frames, {info.width}x{info.height}, {info.fps:.3f} fps -> {out}", flush=True)
+
+    _check_length(video, info, int(cfg.window))
+    infiller, traj_pred = _load_networks(cfg)
+    _check_length(video, info, int(getattr(infiller.hparams, "window", None) or cfg.window))
+    body = build_body_model(cfg.body)
+    K = intrinsics_from_image_size(info.width, info.height, float(cfg.fov_deg),
+                                   None if cfg.focal is None else float(cfg.focal)).numpy()
+    prev_threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # many tiny kernels: extra threads only contend on a shared CPU
+    try:
+        # ---- stages 1-2
+        tracks_path, scene_path = out / "tracks.npz", out / "scene.npz"
+        if cfg.scene:
+            src = Path(str(cfg.scene)).expanduser()
+            if not src.is_file():
+                raise MissingFileError(src, "scene", "a scene record .npz of this video (glamr.scenes.record)")
+            scene = load_scene(src)
+            _check_scene_matches(scene, info, src)
+            sig_pose = _sig("scene", _file_sig(src))
+            print(f"==> 1-2/4 scene record from {src} ({len(scene.persons)} people)")
+        else:
+            sig_track = _sig(_file_sig(video), _plain(cfg.track))
+            t0 = time.perf_counter()
+            if stages.current("track", sig_track, tracks_path):
+                ts = load_tracks(tracks_path)
+                print(f"==> 1/4 reuse {tracks_path} ({len(ts.tracks)} people)")
+            else:
+                tracks = track_video(iter_frames(video), info.num_frames, _plain(cfg.track), progress=cfg.progress)
+                ts = TrackSet(video=str(video), fps=info.fps, image_size=info.image_size,
+                              num_frames=info.num_frames, tracks=tracks)
+                save_tracks(ts, tracks_path)
+                stages.done("track", sig_track)
+                timings["track"] = time.perf_counter() - t0
+                print(f"==> 1/4 {len(tracks)} people tracked in {timings['track']:.1f} s -> {tracks_path}")
+            if not ts.tracks:
+                raise UserError(f"{video}: no person found in {info.num_frames} frames (HOG + MediaPipe); a person "
+                                f"must be seen whole for at least {cfg.track.min_visible_frames} frames")
+            sig_pose = _sig(sig_track, _plain(cfg.pose), _plain(cfg.body), K.tolist())
+            t0 = time.perf_counter()
+            if stages.current("pose", sig_pose, scene_path):
+                scene = load_scene(scene_path)
+                print(f"==> 2/4 reuse {scene_path}")
+            else:
+                scene = fit_scene(ts, body, K, name=video.stem or "video", cfg=_plain(cfg.pose), progress=cfg.progress)
+                save_scene(scene, scene_path)
+                stages.done("pose", sig_pose)
+                timings["pose"] = time.perf_counter() - t0
+                print(f"==> 2/4 initial poses fitted in {timings['pose']:.1f} s -> {scene_path}")
+        if cfg.scene:
+            save_scene(scene, scene_path)
+
+        # ---- stage 3
+        result_path = out / "result.npz"
+        optim_cfg = _plain(cfg.optim)
+        sig_opt = _sig(sig_pose, optim_cfg, _plain(cfg.methods.glamr), _file_sig(Path(str(cfg.infiller_ckpt))),
+                       _file_sig(Path(str(cfg.traj_pred_ckpt))), int(cfg.seed), int(cfg.min_visible_frames))
+        t0 = time.perf_counter()
+        if stages.current("optimize", sig_opt, result_path):
+            result = load_result(result_path, scene)
+            print(f"==> 3/4 reuse {result_path}")
+        else:
+            try:
+                opt_stages = [Stage.from_config(s) for s in optim_cfg["stages"]]
+            except ValueError as e:
+                raise UserError(str(e)) from None
+            fit_kwargs = dict(psi_weights=list(cfg.optim.psi_weights), robust_sigma=float(cfg.optim.robust_sigma),
+                              cam_smooth_order=int(cfg.optim.cam_smooth_order),
+                              traj_rot_weight=float(cfg.optim.traj_rot_weight),
+                              psi_step_scale=list(cfg.optim.psi_step_scale))
+            spec = MethodSpec.from_config("glamr", cfg.methods.glamr)
+            result, oinfo = optimize_scene(scene, body, spec, opt_stages, infiller, traj_pred, fit_kwargs,
+                                           min_visible=int(cfg.min_visible_frames), seed=int(cfg.seed),
+                                           progress=bool(cfg.progress))
+            if len(oinfo["excluded"]) == len(scene.persons):
+                raise UserError(f"{video}: nobody is visible in {cfg.min_visible_frames} frames or more")
+            result.meta["config"] = {"optim": optim_cfg, "method": _plain(cfg.methods.glamr)}
+            result.meta["losses"] = oinfo.get("losses", {})
+            for note in oinfo["stopped"].values():
+                log.warning("%s: %s", video.name, note)
+            save_result(result_path, result)
+            stages.done("optimize", sig_opt)
+            timings["optimize"] = time.perf_counter() - t0
+            print(f"==> 3/4 optimized in {timings['optimize']:.1f} s -> {result_path}")
+    finally:
+        torch.set_num_threads(prev_threads)
+
+    # ---- stage 4
+    t0 = time.perf_counter()
+    files: dict[str, Any] = {"tracks": str(tracks_path) if not cfg.scene else None, "scene": str(scene_path),
+                             "result": str(result_path)}
+    ex = cfg.export
+    if ex.bvh:
+        files["bvh"] = []
+        for i, p in enumerate(scene.persons):
+            if np.isfinite(result.trans[i]).any():
+                files["bvh"].append(str(export.write_bvh(out / "bvh" / f"person{i}.bvh", body, result, i,
+                                                         np.asarray(p.frames), scene.fps)))
+    if ex.overlay:
+        files["overlay"] = str(export.render_overlay(iter_frames(video), scene, result, out / "overlay.mp4",
+                                                     progress=cfg.progress))
+    world = None
+    if ex.world_view:
+        world = export.render_world_view(scene, result, out / "world_view.png",
+                                         out / "world_view.mp4" if ex.world_view_video else None,
+                                         progress=cfg.progress)
+        files["world_view"] = str(out / "world_view.png")
+        if ex.world_view_video:
+            files["world_view_video"] = str(out / "world_view.mp4")
+    if ex.viser:
+        files["viser"] = str(export.viser_scene(scene, result, out / "scene.viser", serve=False,
+                                                port=int(cfg.viser.port)))
+    timings["export"] = time.perf_counter() - t0
+    reproj = export.reprojection_errors(scene, result)
+    timings["total"] = time.perf_counter() - t_start
+    summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "image_size": list(info.image_size),
+               "people": len(scene.persons), "out_dir": str(out), "files": files,
+               "reprojection_px": reproj, "world": world, "seconds": {k: round(v, 2) for k, v in timings.items()},
+               "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)}}
+    write_json_atomic(out / "summary.json", summary)
+    _print_summary(summary)
+    if cfg.viser.serve:
+        export.viser_scene(scene, result, None, serve=True, port=int(cfg.viser.port))
+    return summary
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    r = s["reprojection_px"]
+    print(f"\n{s['people']} people, {s['frames']} frames; reprojection error of the result against the detected "
+          f"keypoints: mean {r['mean_px']:.1f} px, median {r['median_px']:.1f} px" if r["mean_px"] is not None else
+          f"\n{s['people']} people; no keypoints to compare")
+    w = s.get("world") or {}
+    if w:
+        print(f"camera path {w['camera_path_m']:.1f} m; "
+              + "; ".join(f"person {i}: path {p['path_m']:.1f} m, {p['camera_distance_m'][1]:.1f} m from the camera"
+                          for i, p in enumerate(w["people"]) if p))
+    print(f"done in {s['seconds']['total']:.0f} s. Outputs in {s['out_dir']}:")
+    for k, v in s["files"].items():
+        if v:
+            print(f"  {k:<17}{', '.join(v) if isinstance(v, list) else v}")
+    print("  summary.json     timings, reprojection error, paths")

@@ -1,0 +1,452 @@
+"""Exports of an optimized video scene: BVH per person, overlay video, world view (png/mp4), viser scene.
+
+Inputs are the scene record (:mod:`glamr.scenes.record`) and the result (:mod:`glamr.eval.results`):
+world z up, metres, SMPL 24-joint order; ``T_w2c (F, 4, 4)`` OpenCV cameras; person arrays ``(P, F, ...)``
+NaN outside a person's track. Every file is written atomically (:mod:`glamr.utils.io`).
+
+- **BVH** (:func:`write_bvh`): the SMPL tree with the body model's rest offsets (a T-pose, metres), the
+  world converted to BVH's usual y-up axes (``x_bvh = Y_UP_TO_Z_UP^T x_world``), so Blender's importer
+  (forward -Z, up Y, scale 1) shows the motion upright in metres. Channels ``Zrotation Xrotation
+  Yrotation`` (``R = Rz Rx Ry``), root with positions; one frame per frame of the person's track.
+- **Overlay** (:func:`render_overlay`): each frame with the result's joints reprojected through the
+  optimized camera (coloured bones, one colour per person) and the detected keypoints (white dots).
+- **World view** (:func:`render_world_view`): top-down (x, y) plot of every person's pelvis path and the
+  camera path with its viewing direction; png of the whole clip and an mp4 that follows time.
+- **viser** (:func:`viser_scene`): ground grid, people skeletons per frame, paths, camera frustums;
+  saved as a ``.viser`` recording and optionally served on ``127.0.0.1``.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..body import SMPL_JOINT_NAMES, SMPL_PARENTS, BodyModel
+from ..eval.results import ResultRecord
+from ..scenes.record import SceneRecord
+from ..utils.io import atomic_path, write_text_atomic
+
+log = logging.getLogger(__name__)
+
+__all__ = ["PALETTE", "write_bvh", "bvh_text", "project_result", "reprojection_errors", "render_overlay",
+           "render_world_view", "viser_scene", "camera_centers"]
+
+#: person colours (RGB)
+PALETTE = [(230, 80, 60), (60, 140, 230), (80, 190, 90), (240, 170, 40), (170, 90, 210), (40, 190, 190)]
+_CAM_COLOR = (30, 30, 30)
+#: y-up -> z-up world rotation (the convention of glamr.data.bvh)
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+_LEAF_TIP = {"head": (0.0, 0.10, 0.0), "left_hand": (0.05, 0.0, 0.0), "right_hand": (-0.05, 0.0, 0.0),
+             "left_foot": (0.0, 0.0, 0.05), "right_foot": (0.0, 0.0, 0.05)}
+
+
+def camera_centers(T_w2c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera centres ``(F, 3)`` and viewing directions ``(F, 3)`` in the world."""
+    R, t = T_w2c[:, :3, :3], T_w2c[:, :3, 3]
+    C = -np.einsum("fji,fj->fi", R, t)
+    return C, R[:, 2, :]  # the third row of R_w2c is the optical axis in world coordinates
+
+
+# ------------------------------------------------------------------------------------------------------ BVH
+def bvh_text(rest_joints: np.ndarray, body_pose: np.ndarray, root_orient: np.ndarray, pelvis: np.ndarray,
+             fps: float) -> str:
+    """BVH file contents.
+
+    Args:
+        rest_joints: ``(24, 3)`` rest-pose joints of the body model (SMPL canonical frame, y up).
+        body_pose: ``(T, 23, 3)`` axis-angle local rotations.
+        root_orient: ``(T, 3)`` world (z-up) root orientation, axis-angle.
+        pelvis: ``(T, 3)`` world pelvis positions.
+        fps: frame rate.
+    """
+    from scipy.spatial.transform import Rotation
+
+    rest = np.asarray(rest_joints, np.float64)
+    T = body_pose.shape[0]
+    offsets = rest - rest[[max(p, 0) for p in SMPL_PARENTS]]
+    children: dict[int, list[int]] = {j: [] for j in range(24)}
+    for j, p in enumerate(SMPL_PARENTS):
+        if p >= 0:
+            children[p].append(j)
+    lines = ["HIERARCHY"]
+
+    def emit(j: int, depth: int) -> None:
+        ind = "  " * depth
+        name = SMPL_JOINT_NAMES[j]
+        if SMPL_PARENTS[j] < 0:
+            lines.append(f"ROOT {name}")
+            lines.append(f"{ind}{{")
+            lines.append(f"{ind}  OFFSET 0.000000 0.000000 0.000000")
+            lines.append(f"{ind}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation")
+        else:
+            o = offsets[j]
+            lines.append(f"{ind}JOINT {name}")
+            lines.append(f"{ind}{{")
+            lines.append(f"{ind}  OFFSET {o[0]:.6f} {o[1]:.6f} {o[2]:.6f}")
+            lines.append(f"{ind}  CHANNELS 3 Zrotation Xrotation Yrotation")
+        for ch in children[j]:
+            emit(ch, depth + 1)
+        if not children[j]:
+            tip = _LEAF_TIP.get(name, (0.0, 0.05, 0.0))
+            lines.append(f"{ind}  End Site")
+            lines.append(f"{ind}  {{")
+            lines.append(f"{ind}    OFFSET {tip[0]:.6f} {tip[1]:.6f} {tip[2]:.6f}")
+            lines.append(f"{ind}  }}")
+        lines.append(f"{ind}}}")
+
+    emit(0, 0)
+    C = Y_UP_TO_Z_UP
+    R_root = C.T @ Rotation.from_rotvec(np.asarray(root_orient, np.float64)).as_matrix()  # (T, 3, 3)
+    pos = np.asarray(pelvis, np.float64) @ C  # rows: C^T p
+    local = Rotation.from_rotvec(np.asarray(body_pose, np.float64).reshape(-1, 3)).as_matrix().reshape(T, 23, 3, 3)
+    order = _dfs_order()
+    eul_root = Rotation.from_matrix(R_root).as_euler("ZXY", degrees=True)
+    eul = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_euler("ZXY", degrees=True).reshape(T, 23, 3)
+    lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / float(fps):.8f}"]
+    for t in range(T):
+        vals = [*pos[t], *eul_root[t]]
+        for j in order[1:]:
+            vals.extend(eul[t, j - 1])
+        lines.append(" ".join(f"{v:.5f}" for v in vals))
+    return "\n".join(lines) + "\n"
+
+
+def _dfs_order() -> list[int]:
+    children: dict[int, list[int]] = {j: [] for j in range(24)}
+    for j, p in enumerate(SMPL_PARENTS):
+        if p >= 0:
+            children[p].append(j)
+    out: list[int] = []
+
+    def walk(j: int) -> None:
+        out.append(j)
+        for c in children[j]:
+            walk(c)
+
+    walk(0)
+    return out
+
+
+def write_bvh(path: str | os.PathLike, body: BodyModel, result: ResultRecord, person: int, frames: np.ndarray,
+              fps: float) -> Path:
+    """One person's world motion over ``frames`` (its track) as a BVH file."""
+    import torch
+
+    f = np.asarray(frames)
+    betas = None if result.betas is None else np.asarray(result.betas[person], np.float32)
+    with torch.no_grad():
+        b = torch.as_tensor(betas)[None] if betas is not None and betas.size and body.num_betas else None
+        rest = body.rest_joints(b)
+        rest = (rest[0] if rest.dim() == 3 else rest).double().numpy()
+    trans = np.asarray(result.trans[person, f], np.float64)
+    bp = np.asarray(result.body_pose[person, f] if result.body_pose is not None else np.zeros((len(f), 23, 3)))
+    ro = np.asarray(result.root_orient[person, f], np.float64)
+    bp, ro, trans = (np.nan_to_num(a) for a in (bp, ro, trans))
+    return write_text_atomic(path, bvh_text(rest, bp, ro, trans + rest[0], fps))
+
+
+# ------------------------------------------------------------------------------------------------ projection
+def project_result(result: ResultRecord, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels ``(P, F, 24, 2)`` of the result's joints through its cameras, and depth ``(P, F, 24)``."""
+    J = np.asarray(result.joints, np.float64)
+    T = np.asarray(result.T_w2c, np.float64)
+    cam = np.einsum("fij,pfkj->pfki", T[:, :3, :3], J) + T[None, :, None, :3, 3]
+    z = cam[..., 2]
+    uv = cam[..., :2] / np.clip(z, 1e-3, None)[..., None] * np.array([K[0, 0], K[1, 1]]) + K[:2, 2]
+    return uv.astype(np.float32), z.astype(np.float32)
+
+
+def reprojection_errors(scene: SceneRecord, result: ResultRecord) -> dict[str, Any]:
+    """Pixel distance of the reprojected result joints to the detected keypoints (confidence > 0).
+
+    Returns ``{"mean_px", "median_px", "per_person": [mean_px, ...], "count"}`` over visible frames.
+    """
+    uv, z = project_result(result, np.asarray(scene.K, np.float64))
+    errs_all: list[np.ndarray] = []
+    per: list[float | None] = []
+    for i, p in enumerate(scene.persons):
+        f = np.asarray(p.frames)
+        kp = np.asarray(p.kp2d)
+        m = (kp[..., 2] > 0) & np.asarray(p.vis)[:, None] & np.isfinite(uv[i, f]).all(-1) & (z[i, f] > 0)
+        e = np.linalg.norm(uv[i, f] - kp[..., :2], axis=-1)[m]
+        per.append(float(e.mean()) if e.size else None)
+        errs_all.append(e)
+    e = np.concatenate(errs_all) if errs_all else np.zeros(0)
+    return {"mean_px": float(e.mean()) if e.size else None, "median_px": float(np.median(e)) if e.size else None,
+            "per_person": per, "count": int(e.size)}
+
+
+# -------------------------------------------------------------------------------------------------- overlay
+def _draw_skeleton(img: np.ndarray, uv: np.ndarray, color: Sequence[int], thickness: int) -> None:
+    import cv2
+
+    for j, p in enumerate(SMPL_PARENTS):
+        if p < 0 or not (np.isfinite(uv[j]).all() and np.isfinite(uv[p]).all()):
+            continue
+        a, b = tuple(int(round(v)) for v in uv[p]), tuple(int(round(v)) for v in uv[j])
+        if max(abs(a[0]), abs(a[1]), abs(b[0]), abs(b[1])) > 100000:
+            continue
+        cv2.line(img, a, b, tuple(int(c) for c in color), thickness, cv2.LINE_AA)
+
+
+def render_overlay(frames: Any, scene: SceneRecord, result: ResultRecord, path: str | os.PathLike,
+                   progress: bool = True) -> Path:
+    """Overlay mp4: reprojected skeletons (result) and detected keypoints (scene record) on every frame.
+
+    ``frames`` is an iterable of ``(H, W, 3)`` uint8 RGB frames (e.g. :func:`glamr.video.frames.iter_frames`).
+    """
+    import cv2
+    from tqdm.auto import tqdm
+
+    from .frames import VideoWriter
+
+    uv, z = project_result(result, np.asarray(scene.K, np.float64))
+    F = int(scene.num_frames)
+    kp_by_frame: dict[int, list[tuple[int, np.ndarray]]] = {}
+    for i, p in enumerate(scene.persons):
+        for k, f in enumerate(np.asarray(p.frames)):
+            if p.vis[k]:
+                kp_by_frame.setdefault(int(f), []).append((i, p.kp2d[k]))
+    with VideoWriter(path, scene.fps) as w:
+        for f, frame in enumerate(tqdm(frames, total=F, desc="overlay video", disable=not progress,
+                                       dynamic_ncols=True, leave=False)):
+            if f >= F:
+                break
+            img = np.ascontiguousarray(frame).copy()
+            th = max(2, round(img.shape[0] / 270))
+            for i in range(uv.shape[0]):
+                pts = uv[i, f].copy()
+                pts[~(z[i, f] > 0)] = np.nan
+                _draw_skeleton(img, pts, PALETTE[i % len(PALETTE)], th)
+            for i, kp in kp_by_frame.get(f, []):
+                for j in np.nonzero(kp[:, 2] > 0)[0]:
+                    cv2.circle(img, (int(round(kp[j, 0])), int(round(kp[j, 1]))), th + 1, (255, 255, 255), -1,
+                               cv2.LINE_AA)
+            cv2.putText(img, f"{f}", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
+            w.write(img)
+    return Path(path)
+
+
+# ----------------------------------------------------------------------------------------------- world view
+def _world_extent(result: ResultRecord) -> tuple[np.ndarray, np.ndarray]:
+    pel = np.asarray(result.joints)[:, :, 0, :2].reshape(-1, 2)
+    C, _ = camera_centers(np.asarray(result.T_w2c, np.float64))
+    pts = np.concatenate([pel[np.isfinite(pel).all(-1)], C[:, :2]], 0)
+    lo, hi = pts.min(0), pts.max(0)
+    c, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2 * 1.15, 1.5)
+    return c - half, c + half
+
+
+def _frustum_xy(C: np.ndarray, fwd: np.ndarray, hfov: float, length: float) -> np.ndarray | None:
+    d = fwd[:2]
+    n = np.linalg.norm(d)
+    if n < 1e-6:
+        return None
+    d = d / n
+    a = hfov / 2
+    rot = lambda v, s: np.array([v[0] * math.cos(s) - v[1] * math.sin(s), v[0] * math.sin(s) + v[1] * math.cos(s)])  # noqa: E731
+    return np.stack([C[:2], C[:2] + length * rot(d, a), C[:2] + length * rot(d, -a), C[:2]])
+
+
+def render_world_view(scene: SceneRecord, result: ResultRecord, png_path: str | os.PathLike,
+                      mp4_path: str | os.PathLike | None = None, progress: bool = True, size_px: int = 720
+                      ) -> dict[str, Any]:
+    """Top-down world view (x right, y up on the page; world z up) as png and, optionally, mp4.
+
+    Shows every person's pelvis path (colour per person, o = start, > = end) and the camera path (black)
+    with its field of view every second. Returns a summary (path lengths, distances) for reports.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    T_w2c = np.asarray(result.T_w2c, np.float64)
+    C, fwd = camera_centers(T_w2c)
+    K = np.asarray(scene.K, np.float64)
+    w_img = float(scene.image_size[0])
+    hfov = 2 * math.atan(w_img / 2 / K[0, 0])
+    lo, hi = _world_extent(result)
+    span = float((hi - lo).max())
+    F = int(scene.num_frames)
+    fps = float(scene.fps)
+    pel = np.asarray(result.joints)[:, :, 0, :]  # (P, F, 3)
+    joints = np.asarray(result.joints)
+
+    dpi = 100
+    fig, ax = plt.subplots(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
+
+    def base(ax, upto: int | None = None) -> None:
+        ax.clear()
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.grid(True, alpha=0.3)
+        ax.set_xlabel("world x (m)")
+        ax.set_ylabel("world y (m)")
+        last = F if upto is None else upto + 1
+        ax.plot(C[:last, 0], C[:last, 1], "-", color="k", lw=1.5, label="camera")
+        step = max(1, int(round(fps)))
+        for f in range(0, last, step):
+            tri = _frustum_xy(C[f], fwd[f], hfov, 0.08 * span)
+            if tri is not None:
+                ax.plot(tri[:, 0], tri[:, 1], "-", color="0.45", lw=0.8)
+        for i in range(pel.shape[0]):
+            col = np.array(PALETTE[i % len(PALETTE)]) / 255
+            xy = pel[i, :last, :2]
+            ok = np.isfinite(xy).all(-1)
+            if not ok.any():
+                continue
+            ax.plot(xy[ok, 0], xy[ok, 1], "-", color=col, lw=2, label=f"person {i}")
+            first = np.nonzero(ok)[0][0]
+            ax.plot(*xy[first], "o", color=col, ms=6)
+            if upto is None:
+                endi = np.nonzero(ok)[0][-1]
+                ax.plot(*xy[endi], ">", color=col, ms=7)
+
+    base(ax)
+    ax.set_title(f"{scene.name}: top-down world view ({F / fps:.1f} s)")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    with atomic_path(png_path, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png")
+    if mp4_path is not None:
+        from tqdm.auto import tqdm
+
+        from .frames import VideoWriter
+
+        with VideoWriter(mp4_path, fps) as w:
+            for f in tqdm(range(F), desc="world-view video", disable=not progress, dynamic_ncols=True, leave=False):
+                base(ax, upto=f)
+                tri = _frustum_xy(C[f], fwd[f], hfov, 0.15 * span)
+                if tri is not None:
+                    ax.fill(tri[:, 0], tri[:, 1], color="k", alpha=0.25)
+                for i in range(joints.shape[0]):
+                    jf = joints[i, f]
+                    if not np.isfinite(jf).all():
+                        continue
+                    col = np.array(PALETTE[i % len(PALETTE)]) / 255
+                    for j, p in enumerate(SMPL_PARENTS):
+                        if p >= 0:
+                            ax.plot([jf[p, 0], jf[j, 0]], [jf[p, 1], jf[j, 1]], "-", color=col, lw=1.5)
+                ax.set_title(f"t = {f / fps:5.2f} s")
+                fig.canvas.draw()
+                img = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+                w.write(img)
+    plt.close(fig)
+    summary: dict[str, Any] = {"camera_path_m": float(np.linalg.norm(np.diff(C[:, :2], axis=0), axis=-1).sum()),
+                               "camera_height_m": [float(C[:, 2].min()), float(C[:, 2].max())], "people": []}
+    for i in range(pel.shape[0]):
+        xy = pel[i, :, :2]
+        ok = np.isfinite(xy).all(-1)
+        if ok.sum() < 2:
+            summary["people"].append(None)
+            continue
+        d = np.linalg.norm(pel[i, ok, :2] - C[ok, :2], axis=-1)
+        summary["people"].append({"path_m": float(np.linalg.norm(np.diff(xy[ok], axis=0), axis=-1).sum()),
+                                  "net_displacement_m": float(np.linalg.norm(xy[ok][-1] - xy[ok][0])),
+                                  "camera_distance_m": [float(d.min()), float(np.median(d)), float(d.max())]})
+    return summary
+
+
+# ---------------------------------------------------------------------------------------------------- viser
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def _bone_segments(j: np.ndarray) -> np.ndarray:
+    par = [p for p in SMPL_PARENTS if p >= 0]
+    ch = [k for k, p in enumerate(SMPL_PARENTS) if p >= 0]
+    return np.stack([j[par], j[ch]], axis=1)  # (23, 2, 3)
+
+
+def viser_scene(scene: SceneRecord, result: ResultRecord, path: str | os.PathLike | None = None, serve: bool = False,
+                port: int = 8080, max_frames: int = 600) -> Path | None:
+    """Build the 3D scene in viser: ground, every person's skeleton over time, paths, camera frustums.
+
+    ``path``: save a ``.viser`` recording (play it back with viser's client, see the README). ``serve``:
+    keep a server on ``127.0.0.1:port`` with a frame slider until interrupted (Ctrl-C).
+    """
+    import time
+
+    import viser
+
+    T_w2c = np.asarray(result.T_w2c, np.float64)
+    C, _ = camera_centers(T_w2c)
+    R_c2w = np.transpose(T_w2c[:, :3, :3], (0, 2, 1))
+    K = np.asarray(scene.K, np.float64)
+    W, H = (float(v) for v in scene.image_size)
+    vfov = 2 * math.atan(H / 2 / K[1, 1])
+    joints = np.asarray(result.joints, np.float64)
+    P, F = joints.shape[:2]
+    step = max(1, math.ceil(F / max_frames))
+    lo, hi = _world_extent(result)
+    server = viser.ViserServer(host="127.0.0.1", port=int(port), verbose=False)
+    try:
+        server.scene.set_up_direction("+z")
+        ctr = (lo + hi) / 2
+        size = float((hi - lo).max()) + 4.0
+        server.scene.add_grid("/ground", width=size, height=size, plane="xy", position=(ctr[0], ctr[1], 0.0),
+                              cell_size=0.5, section_size=1.0)
+        cam_path = np.stack([C[:-1], C[1:]], axis=1)
+        if len(cam_path):
+            server.scene.add_line_segments("/camera/path", cam_path.astype(np.float32), (30, 30, 30), thickness=0.02)
+        for f in range(0, F, max(1, int(round(scene.fps)))):
+            server.scene.add_camera_frustum(f"/camera/every_second/{f:05d}", fov=vfov, aspect=W / H, scale=0.15,
+                                            color=(120, 120, 120), wxyz=_wxyz(R_c2w[f]), position=C[f])
+        for i in range(P):
+            pel = joints[i, :, 0]
+            ok = np.isfinite(pel).all(-1)
+            seg = np.stack([pel[:-1], pel[1:]], axis=1)[ok[:-1] & ok[1:]]
+            if len(seg):
+                server.scene.add_line_segments(f"/people/{i}/path", seg.astype(np.float32),
+                                               PALETTE[i % len(PALETTE)], thickness=0.02)
+        current = server.scene.add_camera_frustum("/camera/current", fov=vfov, aspect=W / H, scale=0.4,
+                                                  color=(20, 20, 20), wxyz=_wxyz(R_c2w[0]), position=C[0])
+        skel = []
+        for i in range(P):
+            j0 = np.nan_to_num(joints[i, 0])
+            skel.append(server.scene.add_line_segments(f"/people/{i}/skeleton", _bone_segments(j0).astype(np.float32),
+                                                       PALETTE[i % len(PALETTE)], thickness=0.03))
+
+        def show(f: int) -> None:
+            current.wxyz, current.position = _wxyz(R_c2w[f]), C[f]
+            for i in range(P):
+                jf = joints[i, f]
+                skel[i].visible = bool(np.isfinite(jf).all())
+                if skel[i].visible:
+                    skel[i].points = _bone_segments(jf).astype(np.float32)
+
+        out = None
+        if path is not None:
+            ser = server.get_scene_serializer()
+            for f in range(0, F, step):
+                show(f)
+                ser.insert_sleep(step / float(scene.fps))
+            data = ser.serialize()
+            with atomic_path(path, suffix=".viser") as tmp:
+                tmp.write_bytes(data)
+            out = Path(path)
+        if serve:
+            slider = server.gui.add_slider("frame", min=0, max=F - 1, step=1, initial_value=0)
+            playing = server.gui.add_checkbox("play", initial_value=True)
+            slider.on_update(lambda _: show(int(slider.value)))
+            print(f"viser: http://127.0.0.1:{server.get_port()} (Ctrl-C to stop)", flush=True)
+            try:
+                while True:
+                    if playing.value:
+                        slider.value = (int(slider.value) + 1) % F
+                    time.sleep(1.0 / float(scene.fps))
+            except KeyboardInterrupt:
+                pass
+        return out
+    finally:
+        server.stop()
