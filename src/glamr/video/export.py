@@ -17,6 +17,8 @@ NaN outside a person's track. Every file is written atomically (:mod:`glamr.util
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import math
 import os
@@ -389,7 +391,9 @@ def viser_scene(scene: SceneRecord, result: ResultRecord, path: str | os.PathLik
     P, F = joints.shape[:2]
     step = max(1, math.ceil(F / max_frames))
     lo, hi = _world_extent(result)
-    server = viser.ViserServer(host="127.0.0.1", port=int(port), verbose=False)
+    quiet = contextlib.nullcontext() if serve else contextlib.redirect_stdout(io.StringIO())
+    with quiet:  # viser prints its URL banner: only worth showing when serving
+        server = viser.ViserServer(host="127.0.0.1", port=int(port) if serve else 0, verbose=False)
     try:
         server.scene.set_up_direction("+z")
         ctr = (lo + hi) / 2
@@ -449,4 +453,5 @@ def viser_scene(scene: SceneRecord, result: ResultRecord, path: str | os.PathLik
                 pass
         return out
     finally:
-        server.stop()
+        with contextlib.nullcontext() if serve else contextlib.redirect_stdout(io.StringIO()):
+            server.stop()

@@ -332,12 +332,26 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
         loss = l_dir + float(c["head_weight"]) * l_head + l_prior + float(c["smooth_weight"]) * rate ** 2 * l_smooth
         return loss, joints, out.global_rots
 
-    opt = torch.optim.Adam([x_root, x_body], lr=float(c["lr"]))
-    for _ in range(int(c["iters"])):
-        opt.zero_grad()
-        loss, _, _ = pose_terms(x_root, x_body)
-        loss.backward()
-        opt.step()
+    def fit(params: list[torch.Tensor], iters: int, lr: float) -> None:
+        opt = torch.optim.Adam(params, lr=lr)
+        for _ in range(iters):
+            opt.zero_grad()
+            loss, _, _ = pose_terms(x_root, x_body)
+            loss.backward()
+            opt.step()
+
+    fit([x_root, x_body], int(c["iters"]), float(c["lr"]))
+    root_params = [x_root]
+    if float(c["root_lowpass_s"]) > 0 and T > 2:
+        # the root orientation low-passed over time (frames far off it -- MediaPipe's front/back flips -- are
+        # dropped from the visible frames); the body pose re-fitted under it keeps the landmark directions
+        with torch.no_grad():
+            R_s, inlier = lowpass_rotations(rot6d_to_matrix(x_root), vis, float(c["root_lowpass_s"]) * fps,
+                                            float(c["flip_outlier_deg"]))
+        vis = vis & inlier
+        x_root = matrix_to_rot6d(R_s).detach()
+        root_params = []
+        fit([x_body], max(1, int(c["iters"]) // 2), float(c["lr"]) * 0.5)
 
     # 3. root translation from the 2D keypoints
     with torch.no_grad():
@@ -352,7 +366,7 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
         trans = trans.clone().requires_grad_(True)
         f = Kt[0, 0]
         w2d = kp2d[..., 2] * ok[:, None]
-        opt = torch.optim.Adam([{"params": [x_root, x_body], "lr": float(c["lr"]) * 0.2},
+        opt = torch.optim.Adam([{"params": root_params + [x_body], "lr": float(c["lr"]) * 0.2},
                                 {"params": [trans], "lr": 0.01}])
         lam_t = torch.as_tensor(lam, dtype=dt)
         for _ in range(int(c["refine_iters"])):
@@ -385,6 +399,37 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
     return dict(est_body_pose=body_pose.astype(np.float32), est_root_orient=root.astype(np.float32),
                 est_trans=tr.astype(np.float32), est_betas=betas_t.numpy().astype(np.float32),
                 kp2d=kp.astype(np.float32), vis=okf)
+
+
+def lowpass_rotations(R: torch.Tensor, w: torch.Tensor, sigma_frames: float, outlier_deg: float = 60.0,
+                      iters: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+    """Gaussian low-pass of a rotation sequence, robust to outlier frames.
+
+    Args:
+        R: ``(T, 3, 3)``; w: ``(T,)`` bool or weights (0 = no observation); sigma_frames: Gaussian sigma.
+    Returns:
+        the smoothed rotations ``(T, 3, 3)`` (weighted chordal mean of the neighbours, projected onto SO(3),
+        defined on every frame) and ``inlier (T,)``: frames within ``outlier_deg`` of the smoothed rotation
+        (an outlier gets no weight in the next of ``iters`` passes).
+    """
+    T = R.shape[0]
+    t = torch.arange(T, dtype=R.dtype)
+    G = torch.exp(-0.5 * ((t[:, None] - t[None]) / max(sigma_frames, 1e-3)) ** 2)
+    w0 = torch.as_tensor(w, dtype=R.dtype)
+    wk = w0.clone()
+    inlier = torch.ones(T, dtype=torch.bool)
+    R_s = R
+    for _ in range(max(1, iters)):
+        Mw = G * wk[None]
+        M = (Mw @ R.reshape(T, 9)) / Mw.sum(-1, keepdim=True).clamp(min=1e-9)
+        U, _, Vh = torch.linalg.svd(M.reshape(T, 3, 3))
+        d = torch.sign(torch.linalg.det(U @ Vh))
+        U = torch.cat([U[..., :2], U[..., 2:] * d[:, None, None]], -1)
+        R_s = U @ Vh
+        cos = (((R_s * R).sum((-1, -2)) - 1) / 2).clamp(-1, 1)
+        inlier = torch.rad2deg(torch.arccos(cos)) <= outlier_deg
+        wk = w0 * inlier
+    return R_s, inlier | (w0 <= 0)
 
 
 def _fill_rot(R: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
