@@ -133,12 +133,10 @@ def test_trainer_and_launcher_presets_compose(tmp_path):
         slurm = hydra_compose("train", ["hydra/launcher=slurm_ddp", "hydra.launcher.partition=gpu", "trainer=ddp",
                                         "trainer.devices=4", "trainer.num_nodes=2"], return_hydra_config=True)
         local = hydra_compose("optimize", ["hydra/launcher=submitit_local"], return_hydra_config=True)
-    launcher = OmegaConf.to_container(slurm.hydra.launcher, resolve=False)
+    launcher = OmegaConf.to_container(slurm.hydra.launcher, resolve=True)
     assert "SlurmLauncher" in launcher["_target_"] and launcher["partition"] == "gpu"
-    # one Slurm task per GPU, as Lightning's SLURM environment expects
-    assert (slurm.trainer.devices, slurm.trainer.num_nodes) == (4, 2)
-    assert launcher["tasks_per_node"] == launcher["gpus_per_node"] == "${trainer.devices}"
-    assert launcher["nodes"] == "${trainer.num_nodes}"
+    # one Slurm task per GPU, as Lightning's SLURM environment expects, on trainer.num_nodes nodes
+    assert (launcher["tasks_per_node"], launcher["gpus_per_node"], launcher["nodes"]) == (4, 4, 2)
     assert "LocalLauncher" in local.hydra.launcher._target_
 
 
