@@ -21,3 +21,9 @@ test: true
 ckpt_path: null
 # also copy the best checkpoint here when training ends (null: keep it only in the run folder)
 export_ckpt: null
+
+hydra:
+  # after a multirun: <sweep dir>/summary.md (swept values -> each job's model.sweep_metrics)
+  callbacks:
+    sweep_summary:
+      _target_: glamr.utils.sweep.SweepSummary

@@ -103,7 +103,7 @@ for i, p in enumerate(scene.persons):
 from glamr.train import train
 
 TRAIN_COMMON = ["trainer=cpu", "logger=csv", "test=false", "trainer.enable_progress_bar=false",
-                "~callbacks.progress_bar", f"seed={SEED}"]
+                f"seed={SEED}"]
 if TINY:
     steps, batch = 20, 16
     data = ["data.num_sequences=24", "data.num_frames=150", f"data.batch_size={batch}", "data.val_windows=8",

@@ -94,7 +94,7 @@ def test_ddp_spawn_two_ranks_train_and_one_checkpoint_is_written(tmp_path):
     steps = 4
     cmd = [sys.executable, "train.py", "model=infiller", "trainer=ddp_cpu", "logger=csv", *TINY_NET, *TINY_DATA,
            "data.frames_per_epoch=800", f"+trainer.max_steps={steps}", "trainer.enable_progress_bar=false",
-           "~callbacks.progress_bar", "test=false", f"+callbacks.batch_log._target_={__name__}.BatchLog",
+           "test=false", f"+callbacks.batch_log._target_={__name__}.BatchLog",
            f"+callbacks.batch_log.out_dir={tmp_path}", f"paths.log_dir={tmp_path}",
            f"paths.cache_dir={tmp_path}/cache", f"hydra.run.dir={run}"]
     r = subprocess.run(cmd, cwd=REPO, env=_env(tmp_path), capture_output=True, text=True, timeout=240)

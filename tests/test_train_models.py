@@ -25,7 +25,7 @@ TINY = {
                   "model.net.latent_dim=4", "model.num_samples=2"],
 }
 DATA = ["data.num_sequences=6", "data.num_frames=90", "data.batch_size=4", "data.frames_per_epoch=400",
-        "data.val_windows=4", "data.test_windows=4", "logger=csv", "callbacks.progress_bar.refresh_rate=1",
+        "data.val_windows=4", "data.test_windows=4", "logger=csv",
         "+trainer.limit_train_batches=2", "+trainer.limit_val_batches=1", "+trainer.limit_test_batches=1"]
 
 

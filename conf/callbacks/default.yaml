@@ -7,9 +7,6 @@ model_checkpoint:
   save_last: true
   save_top_k: 1
   auto_insert_metric_name: false
-progress_bar:
-  _target_: lightning.pytorch.callbacks.TQDMProgressBar
-  refresh_rate: 10
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch

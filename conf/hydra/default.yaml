@@ -10,7 +10,3 @@ job_logging:
   handlers:
     file:
       filename: ${hydra.runtime.output_dir}/${task_name}.log
-# after a multirun: <sweep dir>/summary.md (swept values -> each job's model.sweep_metrics)
-callbacks:
-  sweep_summary:
-    _target_: glamr.utils.sweep.SweepSummary

@@ -14,8 +14,6 @@ import logging
 import math
 from typing import Any
 
-import hydra
-import lightning as L
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -26,6 +24,7 @@ from ..geometry import aa_to_rot6d, rot6d_to_aa, rot6d_to_matrix
 from .baselines import hold_infill, slerp_infill
 from .components import MLP, QueryTransformer, TimeEncoding, TransformerStack
 from .cvae import CVAE, DiagGaussian, GaussianHead
+from .module import CVAEModule
 from .metrics import WeightedMean, pa_mpjpe
 
 __all__ = ["InfillerNet", "InfillerModule", "infill", "window_split"]
@@ -123,7 +122,7 @@ def split_context(window: int, context_frac: float, lookahead_frac: float) -> tu
     return hc, hl
 
 
-class InfillerModule(L.LightningModule):
+class InfillerModule(CVAEModule):
     """LightningModule of the motion infiller.
 
     Every constructor argument is a plain value or dict (saved as hyperparameters), so
@@ -164,22 +163,7 @@ class InfillerModule(L.LightningModule):
             betas = betas.unsqueeze(-2)  # (B, 1, K) broadcasts over time (and leading sample dims)
         return self.body(R, betas=betas).joints
 
-    # -- training ----------------------------------------------------------------------------------
-    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        cond, target = self.batch_cond(batch)
-        out = self.net(cond, target)
-        bs = target.shape[0]
-        self.log("train/loss", out.loss, prog_bar=True, batch_size=bs)
-        for k, v in out.terms.items():
-            self.log(f"train/{k}", v, batch_size=bs)
-        return out.loss
-
-    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        self._eval_step(batch, batch_idx, "val", self.val_metrics)
-
-    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        self._eval_step(batch, batch_idx, "test", self.test_metrics)
-
+    # -- evaluation (the training step and optimizer live in CVAEModule) ---------------------------
     def _eval_step(self, batch: dict[str, torch.Tensor], batch_idx: int, stage: str, metrics: nn.ModuleDict) -> None:
         cond, target = self.batch_cond(batch)
         out = self.net(cond, target)
@@ -214,10 +198,6 @@ class InfillerModule(L.LightningModule):
         rows = {k: float(self.test_metrics[k].compute()) for k in self.metric_names}
         if self.trainer is None or self.trainer.is_global_zero:
             print(format_table(rows, int(self.hparams.num_samples)))
-
-    def configure_optimizers(self) -> Any:
-        opt = hydra.utils.instantiate(self.hparams.optimizer, _convert_="all")
-        return opt(params=[p for p in self.parameters() if p.requires_grad])
 
     # -- inference ---------------------------------------------------------------------------------
     def infill(self, body_pose: Any, vis_mask: Any, num_samples: int = 1, **kwargs: Any) -> torch.Tensor:

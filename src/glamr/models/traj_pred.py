@@ -16,8 +16,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import hydra
-import lightning as L
 import numpy as np
 import torch
 from torch import nn
@@ -36,6 +34,7 @@ from .baselines import standing_still, walk_straight
 from .components import MLP, BiLSTM, masked_mean
 from .cvae import CVAE, DiagGaussian, GaussianHead
 from .infiller import _plain
+from .module import CVAEModule
 from .metrics import WeightedMean, root_errors
 
 __all__ = ["TrajPredNet", "TrajPredModule", "predict_trajectory", "evaluate_sequences", "canonicalize",
@@ -169,7 +168,7 @@ def make_cond(joints_local: torch.Tensor, rest: torch.Tensor | None = None, pad:
     return cond
 
 
-class TrajPredModule(L.LightningModule):
+class TrajPredModule(CVAEModule):
     """LightningModule of the trajectory predictor; ``load_from_checkpoint(path)`` needs no arguments."""
 
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 100,
@@ -196,21 +195,6 @@ class TrajPredModule(L.LightningModule):
         psi = global_to_ego(trans, R)
         cond = make_cond(batch["joints_local"], self.body.rest_joints(batch.get("betas")), batch.get("pad_mask"))
         return cond, self.net.normalize(psi), trans, R
-
-    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        cond, target, _, _ = self.batch_cond(batch)
-        out = self.net(cond, target)
-        bs = target.shape[0]
-        self.log("train/loss", out.loss, prog_bar=True, batch_size=bs)
-        for k, v in out.terms.items():
-            self.log(f"train/{k}", v, batch_size=bs)
-        return out.loss
-
-    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        self._eval_step(batch, batch_idx, "val", self.val_metrics)
-
-    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        self._eval_step(batch, batch_idx, "test", self.test_metrics)
 
     def _eval_step(self, batch: dict[str, torch.Tensor], batch_idx: int, stage: str, metrics: nn.ModuleDict) -> None:
         cond, target, gt_t, gt_R = self.batch_cond(batch)
@@ -258,10 +242,6 @@ class TrajPredModule(L.LightningModule):
             if seq_table:
                 print(format_table(seq_table, 0, int(self.hparams.num_samples),
                                    title="Root trajectory errors over whole test sequences (aligned at frame 0)"))
-
-    def configure_optimizers(self) -> Any:
-        opt = hydra.utils.instantiate(self.hparams.optimizer, _convert_="all")
-        return opt(params=[p for p in self.parameters() if p.requires_grad])
 
     def predict(self, body_pose: Any, **kwargs: Any) -> dict[str, torch.Tensor]:
         """See :func:`predict_trajectory`."""
