@@ -43,7 +43,7 @@ class PoseConfig:
     smooth_weight: float = 2.0  # temporal smoothness of the rotations (per 30-fps frame)
     # Gaussian low-pass (sigma, seconds) of the root orientation R~: the landmarks' torso sway over a gait cycle
     # (~15 deg seen from behind) swings the camera of Eq. 1 by metres at 7 m; 0 keeps every wobble
-    root_lowpass_s: float = 0.3
+    root_lowpass_s: float = 0.5
     flip_outlier_deg: float = 60.0  # frames whose root is this far off the low-passed one are not visible
     head_weight: float = 0.3  # head facing from nose and ears
     trans_smooth: List[float] = field(default_factory=lambda: [5.0, 5.0, 50.0])  # T~ (x, y, depth)
