@@ -194,6 +194,7 @@ def test_bvh_round_trip_reproduces_world_joints(tmp_path):
 
 
 def test_video_writer_and_reader_round_trip(tmp_path):
+    pytest.importorskip("av")
     from glamr.utils.errors import UserError
     from glamr.video.frames import VideoWriter, probe_video, read_frames
 
