@@ -64,10 +64,8 @@ def main() -> None:
         torch.set_num_threads(args.threads)
 
     from glamr.body import build_body_model
-    from glamr.optim.fitter import Stage
-    from glamr.optim.pipeline import MethodSpec, optimize_scene
+    from glamr.optim.pipeline import MethodSpec, fit_settings, optimize_scene
     from glamr.scenes.datasets import load_dataset
-    from omegaconf import OmegaConf
 
     inf, traj, kind = networks(args)
     print(f"networks: {kind}; torch threads: {torch.get_num_threads()}")
@@ -77,10 +75,11 @@ def main() -> None:
                            f"dataset.seconds=[{args.seconds},{args.seconds}]", f"dataset.people=[{P},{P}]"])
             scene = load_dataset(cfg.dataset, cfg.body, None)[0]
             body = build_body_model(cfg.body)
-            stages = [Stage.from_config(OmegaConf.to_container(s, resolve=True)) for s in cfg.optim.stages]
+            stages, fit_kwargs, camera_gaps = fit_settings(cfg.optim)
             iters = sum(s.iters for s in stages)
             t0 = time.perf_counter()
-            res, info = optimize_scene(scene, body, MethodSpec("glamr"), stages, inf, traj, progress=False)
+            res, info = optimize_scene(scene, body, MethodSpec("glamr"), stages, inf, traj, fit_kwargs,
+                                       progress=False, camera_gaps=camera_gaps)
             total = time.perf_counter() - t0
             nets = info["seconds"]["networks"]
             fit = total - nets

@@ -184,20 +184,17 @@ if occ.any():
 
 # %%
 from glamr.eval.results import save_result
-from glamr.optim.fitter import Stage
-from glamr.optim.pipeline import method_table, optimize_scene
+from glamr.optim.pipeline import fit_settings, method_table, optimize_scene
 
 methods = method_table(ocfg.methods)
 run = ["glamr", "no_opt", "cam_only"]
-stages = [Stage.from_config(OmegaConf.to_container(s, resolve=True)) for s in ocfg.optim.stages]
-fit_kwargs = dict(psi_weights=list(ocfg.optim.psi_weights), robust_sigma=float(ocfg.optim.robust_sigma),
-                  cam_smooth_order=int(ocfg.optim.cam_smooth_order), traj_rot_weight=float(ocfg.optim.traj_rot_weight),
-                  psi_step_scale=list(ocfg.optim.psi_step_scale))
+stages, fit_kwargs, camera_gaps = fit_settings(ocfg.optim)
 results_dir = OUT / "results"
 results, infos = {}, {}
 for name in run:
     res, info = optimize_scene(scene, body, methods[name], stages, infiller, traj_pred, fit_kwargs,
-                               min_visible=int(ocfg.min_visible_frames), seed=SEED, progress=False)
+                               min_visible=int(ocfg.min_visible_frames), seed=SEED, progress=False,
+                               camera_gaps=camera_gaps)
     save_result(results_dir / name / f"{scene.name}.npz", res)
     results[name], infos[name] = res, info
     print(f"{name:9s} {info['seconds']['total']:6.1f} s")

@@ -126,3 +126,17 @@ def test_placement_recovers_yaw_and_ground_shift():
     A_hat2 = placement_to_reference(G.compose(G.invert(A), C_slow), vis_p, C_slow, vis_r)
     assert torch.allclose(A_hat2[:3, :3], A[:3, :3], atol=1e-9)
     assert torch.allclose(A_hat2[:3, 3], A[:3, 3], atol=0.02)
+
+
+def test_interpolated_camera_gaps():
+    from glamr.optim import interpolate_camera_gaps
+
+    F = 6
+    pos = torch.zeros(F, 3, dtype=torch.float64)
+    pos[:, 0] = torch.arange(F, dtype=torch.float64)
+    yaw = torch.linspace(0, 1.0, F, dtype=torch.float64)
+    C = G.make_transform(G.rot_z(yaw), pos)
+    has = torch.tensor([False, True, False, False, True, False])
+    out = interpolate_camera_gaps(C.clone(), has)
+    assert torch.allclose(out[1:5], C[1:5], atol=1e-9)  # linear motion and uniform yaw are recovered
+    assert torch.allclose(out[0], C[1]) and torch.allclose(out[5], C[4])  # ends copy the nearest

@@ -9,6 +9,12 @@ psi_step_scale: [0.05, 0.05, 1.0, 0.02, 1.0]
 robust_sigma: 100.0
 cam_smooth_order: 1
 traj_rot_weight: 1.0
+# the depth (optical-axis) part of L_traj's translation error; monocular depth is the least reliable
+traj_depth_weight: 1.0
+# starting cameras of the optimization on frames where nobody is visible: interpolate between the
+# neighbouring cameras (the first-order smoothness minimiser), or copy the last one (the seed's Eq. 1 rule,
+# always used by the no-optimization baseline)
+camera_gaps: interpolate
 stages:
   # a short first stage at a higher rate, then the paper's 500 iterations at lr 1e-3
   - name: warmup

@@ -62,8 +62,7 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
 
     from .body import build_body_model
     from .eval.results import save_result
-    from .optim.fitter import Stage
-    from .optim.pipeline import optimize_scene
+    from .optim.pipeline import fit_settings, optimize_scene
     from .scenes.datasets import load_dataset
 
     torch.manual_seed(int(cfg.seed))
@@ -74,13 +73,9 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
     traj_pred = load_network(cfg, "traj_pred_ckpt") if needs_pred else None
     body = build_body_model(cfg.body)
     try:
-        stages = [Stage.from_config(OmegaConf.to_container(s, resolve=True)) for s in cfg.optim.stages]
+        stages, fit_kwargs, camera_gaps = fit_settings(cfg.optim)
     except ValueError as e:
         raise UserError(str(e)) from None
-    fit_kwargs = dict(psi_weights=list(cfg.optim.psi_weights), robust_sigma=float(cfg.optim.robust_sigma),
-                      cam_smooth_order=int(cfg.optim.cam_smooth_order),
-                      traj_rot_weight=float(cfg.optim.traj_rot_weight),
-                      psi_step_scale=list(cfg.optim.psi_step_scale))
 
     scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
     n, k = int(cfg.shard.count), int(cfg.shard.index)
@@ -105,7 +100,8 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
             continue
         result, info = optimize_scene(sc, body, spec, stages, infiller, traj_pred, fit_kwargs,
                                       min_visible=int(cfg.min_visible_frames), num_samples=int(cfg.num_samples),
-                                      seed=int(cfg.seed), progress=bool(cfg.progress))
+                                      seed=int(cfg.seed), progress=bool(cfg.progress),
+                                      camera_gaps=camera_gaps)
         result.meta["config"] = {"optim": OmegaConf.to_container(cfg.optim, resolve=True),
                                  "method": OmegaConf.to_container(cfg.methods[name], resolve=True)}
         result.meta["losses"] = info.get("losses", {})

@@ -37,6 +37,8 @@ class OptimConfig:
     robust_sigma: float = 100.0  # pixels, Geman-McClure scale of the reprojection term
     cam_smooth_order: int = 1  # 1: penalise camera velocity, 2: acceleration
     traj_rot_weight: float = 1.0  # rotation vs translation inside L_traj
+    traj_depth_weight: float = 1.0  # the depth (optical-axis) part of L_traj's translation error
+    camera_gaps: str = "interpolate"  # starting cameras where nobody is visible: interpolate | copy
     stages: List[StageConfig] = field(default_factory=list)
 
 

@@ -17,7 +17,8 @@ import torch
 
 from ..geometry import compose, invert, make_transform, omega, rot_z
 
-__all__ = ["pose_matrix", "implied_cameras", "fill_camera_gaps", "init_cameras", "placement_to_reference"]
+__all__ = ["pose_matrix", "implied_cameras", "fill_camera_gaps", "interpolate_camera_gaps", "init_cameras",
+           "placement_to_reference"]
 
 
 def pose_matrix(R: torch.Tensor, pelvis: torch.Tensor) -> torch.Tensor:
@@ -47,12 +48,49 @@ def fill_camera_gaps(C: torch.Tensor, has: torch.Tensor) -> torch.Tensor:
     return C[last]
 
 
-def init_cameras(C_implied: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
-    """Eq. 1: ``C_t = Omega(mean over visible people of C_implied)``, gaps filled. ``C_implied`` ``(P, F, 4, 4)``."""
+def interpolate_camera_gaps(C: torch.Tensor, has: torch.Tensor) -> torch.Tensor:
+    """Frames without a camera between two that have one get the interpolation of those two (slerp of the
+    rotation, linear position of the camera centre); leading and trailing gaps copy the nearest camera.
+
+    For a first-order smoothness term this is the exact minimiser over the gap frames, which no data term
+    constrains. ``C`` ``(F, 4, 4)`` camera-to-world, ``has`` ``(F,)``.
+    """
+    import roma
+
+    from ..models.baselines import quat_slerp  # element-wise (roma's slerp is an outer product)
+
+    F = C.shape[0]
+    if not bool(has.any()):
+        return fill_camera_gaps(C, has)
+    idx = torch.arange(F, device=C.device)
+    prev = torch.where(has, idx, torch.full_like(idx, -1)).cummax(0).values
+    nxt = torch.where(has, idx, torch.full_like(idx, F)).flip(0).cummin(0).values.flip(0)
+    first, last = int(idx[has][0]), int(idx[has][-1])
+    prev = torch.where(prev < 0, torch.full_like(prev, first), prev)
+    nxt = torch.where(nxt >= F, torch.full_like(nxt, last), nxt)
+    w = torch.where(nxt > prev, (idx - prev).to(C.dtype) / (nxt - prev).clamp(min=1).to(C.dtype),
+                    torch.zeros(F, dtype=C.dtype, device=C.device))
+    q0, q1 = roma.rotmat_to_unitquat(C[prev, :3, :3]), roma.rotmat_to_unitquat(C[nxt, :3, :3])
+    R = roma.unitquat_to_rotmat(quat_slerp(q0, q1, w))
+    t = C[prev, :3, 3] * (1 - w)[:, None] + C[nxt, :3, 3] * w[:, None]
+    out = make_transform(R, t)
+    return torch.where(has[:, None, None], C, out)
+
+
+def init_cameras(C_implied: torch.Tensor, vis: torch.Tensor, gaps: str = "copy") -> torch.Tensor:
+    """Eq. 1: ``C_t = Omega(mean over visible people of C_implied)``. ``C_implied`` ``(P, F, 4, 4)``.
+
+    Frames with nobody visible: ``gaps="copy"`` takes the most recent camera (the seed's rule),
+    ``"interpolate"`` interpolates between the cameras around the gap (see :func:`interpolate_camera_gaps`).
+    """
     w = vis.to(C_implied.dtype)  # (P, F)
     n = w.sum(0)
     avg = (C_implied * w[..., None, None]).sum(0) / n.clamp(min=1.0)[:, None, None]
     C = omega(torch.where((n > 0)[:, None, None], avg, torch.eye(4, dtype=avg.dtype, device=avg.device)))
+    if gaps == "interpolate":
+        return interpolate_camera_gaps(C, n > 0)
+    if gaps != "copy":
+        raise ValueError(f"camera gaps: {gaps!r} is neither 'copy' nor 'interpolate'")
     return fill_camera_gaps(C, n > 0)
 
 

@@ -111,6 +111,7 @@ class GlobalFitter:
         robust_sigma: float = 100.0,
         cam_smooth_order: int = 1,
         traj_rot_weight: float = 1.0,
+        traj_depth_weight: float = 1.0,
         psi_step_scale: Iterable[float] = PSI_STEP_SCALE,
         progress: bool = True,
     ) -> None:
@@ -119,6 +120,7 @@ class GlobalFitter:
         self.robust_sigma = float(robust_sigma)
         self.cam_smooth_order = int(cam_smooth_order)
         self.traj_rot_weight = float(traj_rot_weight)
+        self.traj_depth_weight = float(traj_depth_weight)
         self.progress = progress
         dtype = inputs.psi_hat.dtype
         # d_psi = theta * scale: Adam moves every theta by ~lr per step, and dx, dy, dphi are summed over
@@ -160,7 +162,7 @@ class GlobalFitter:
             out["l2d"] = reprojection_loss(joints, T_w2c, x.K, x.kp2d, x.vis, sigma=self.robust_sigma)
         if weights.get("traj", 0.0):
             out["traj"] = camera_frame_loss(joints[:, :, 0], R, T_w2c, x.est_c_pelvis, x.est_c_R, x.vis,
-                                            rot_weight=self.traj_rot_weight)
+                                            rot_weight=self.traj_rot_weight, depth_weight=self.traj_depth_weight)
         if weights.get("reg", 0.0):
             out["reg"] = trajectory_regularizer(psi, x.psi_hat, x.exists, self.psi_weights)
         if weights.get("cam", 0.0):

@@ -69,16 +69,20 @@ def camera_frame_loss(
     est_c_R: torch.Tensor,
     vis: torch.Tensor,
     rot_weight: float = 1.0,
+    depth_weight: float = 1.0,
 ) -> torch.Tensor:
     """Ltraj: the global root mapped into the camera must match the estimator's camera-frame root.
 
     ``w_pelvis`` ``(P, F, 3)``, ``w_R`` ``(P, F, 3, 3)``, estimates ``(P, F, 3)`` / ``(P, F, 3, 3)``.
-    Squared translation error (m^2) plus ``rot_weight`` times the squared 6D difference of orientations.
+    Squared translation error (m^2) — its component along the camera's optical axis (depth, where monocular
+    estimates are least reliable and the 2D keypoints already constrain scale) weighted by ``depth_weight``
+    — plus ``rot_weight`` times the squared 6D difference of orientations.
     """
     R, t = T_w2c[:, :3, :3], T_w2c[:, :3, 3]
     c_pelvis = torch.einsum("fij,pfj->pfi", R, w_pelvis) + t[None]
     c_R = R[None] @ w_R
-    e_t = (c_pelvis - torch.nan_to_num(est_c_pelvis)).square().sum(-1)
+    d = c_pelvis - torch.nan_to_num(est_c_pelvis)
+    e_t = d[..., :2].square().sum(-1) + depth_weight * d[..., 2].square()
     e_r = (matrix_to_rot6d(c_R) - matrix_to_rot6d(torch.nan_to_num(est_c_R))).square().sum(-1)
     return masked_mean(e_t + rot_weight * e_r, vis)
 

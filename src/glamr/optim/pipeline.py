@@ -252,8 +252,13 @@ def optimize_scene(
     num_samples: int = 0,
     seed: int = 0,
     progress: bool = True,
+    camera_gaps: str = "interpolate",
 ) -> tuple[ResultRecord, dict[str, Any]]:
-    """Run one method on one scene; returns the result record and an info dict (losses, timings, notes)."""
+    """Run one method on one scene; returns the result record and an info dict (losses, timings, notes).
+
+    ``camera_gaps``: how the optimization's starting cameras fill frames where nobody is visible
+    (``interpolate`` or ``copy``); without optimization the seed's Eq. 1 rule (copy) is used as is.
+    """
     t0 = time.perf_counter()
     F = int(scene.num_frames)
     P = len(scene.persons)
@@ -297,7 +302,7 @@ def optimize_scene(
         else:
             P_g = pose_matrix(R0, trans0 + pad["j0"][:, None])
             P_c = pose_matrix(pad["c_R"], pad["c_pelvis"])
-            T_c2w = init_cameras(implied_cameras(P_g, P_c), pad["vis"])
+            T_c2w = init_cameras(implied_cameras(P_g, P_c), pad["vis"], gaps=camera_gaps if spec.optimize else "copy")
         K = torch.as_tensor(scene.K, dtype=torch.float32)
         inputs = FitInputs(K=K, exists=pad["exists"], vis=pad["vis"], psi_hat=pad["psi"],
                            body_joints=pad["body_joints"], j0=pad["j0"], kp2d=pad["kp2d"],
@@ -346,3 +351,19 @@ def _sample_joints(preps, res, body, P, F, S) -> np.ndarray:
 
 def method_table(methods_cfg: Mapping[str, Any]) -> dict[str, MethodSpec]:
     return {name: MethodSpec.from_config(name, c) for name, c in methods_cfg.items()}
+
+
+def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, Any], str]:
+    """(stages, GlobalFitter keyword arguments, camera-gap rule) from an ``optim`` config.
+
+    ``ValueError`` names a bad stage key.
+    """
+    from omegaconf import OmegaConf
+
+    c = OmegaConf.to_container(optim_cfg, resolve=True) if OmegaConf.is_config(optim_cfg) else dict(optim_cfg)
+    stages = [Stage.from_config(s) for s in c.get("stages", [])]
+    kwargs = dict(psi_weights=list(c["psi_weights"]), robust_sigma=float(c["robust_sigma"]),
+                  cam_smooth_order=int(c["cam_smooth_order"]), traj_rot_weight=float(c["traj_rot_weight"]),
+                  traj_depth_weight=float(c.get("traj_depth_weight", 1.0)),
+                  psi_step_scale=list(c["psi_step_scale"]))
+    return stages, kwargs, str(c.get("camera_gaps", "interpolate"))

@@ -155,8 +155,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     from ..body import build_body_model
     from ..eval.results import load_result, save_result
     from ..geometry import intrinsics_from_image_size
-    from ..optim.fitter import Stage
-    from ..optim.pipeline import MethodSpec, optimize_scene
+    from ..optim.pipeline import MethodSpec, fit_settings, optimize_scene
     from ..scenes.record import load_scene, save_scene
     from . import export
     from .frames import iter_frames, probe_video
@@ -232,17 +231,13 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             print(f"==> 3/4 reuse {result_path}")
         else:
             try:
-                opt_stages = [Stage.from_config(s) for s in optim_cfg["stages"]]
+                opt_stages, fit_kwargs, camera_gaps = fit_settings(cfg.optim)
             except ValueError as e:
                 raise UserError(str(e)) from None
-            fit_kwargs = dict(psi_weights=list(cfg.optim.psi_weights), robust_sigma=float(cfg.optim.robust_sigma),
-                              cam_smooth_order=int(cfg.optim.cam_smooth_order),
-                              traj_rot_weight=float(cfg.optim.traj_rot_weight),
-                              psi_step_scale=list(cfg.optim.psi_step_scale))
             spec = MethodSpec.from_config("glamr", cfg.methods.glamr)
             result, oinfo = optimize_scene(scene, body, spec, opt_stages, infiller, traj_pred, fit_kwargs,
                                            min_visible=int(cfg.min_visible_frames), seed=int(cfg.seed),
-                                           progress=bool(cfg.progress))
+                                           progress=bool(cfg.progress), camera_gaps=camera_gaps)
             if len(oinfo["excluded"]) == len(scene.persons):
                 raise UserError(f"{video}: nobody is visible in {cfg.min_visible_frames} frames or more")
             result.meta["config"] = {"optim": optim_cfg, "method": _plain(cfg.methods.glamr)}
