@@ -23,8 +23,11 @@ $(STAMP): $(BIN)/python pyproject.toml
 	elif command -v nvidia-smi >/dev/null 2>&1 && nvidia-smi -L >/dev/null 2>&1; then \
 	  $(BIN)/pip install -q "torch==$(TORCH_VERSION)"; \
 	else \
-	  $(BIN)/pip install -q --no-index "torch==$(TORCH_VERSION)" 2>/dev/null || \
-	  $(BIN)/pip install -q "torch==$(TORCH_VERSION)" --index-url $(TORCH_CPU_INDEX); \
+	  if $(BIN)/pip install -q --no-deps --no-index "torch==$(TORCH_VERSION)" 2>/dev/null; then \
+	    $(BIN)/pip install -q "torch==$(TORCH_VERSION)"; \
+	  else \
+	    $(BIN)/pip install -q "torch==$(TORCH_VERSION)" --index-url $(TORCH_CPU_INDEX); \
+	  fi; \
 	fi
 	$(BIN)/pip install -q -e ".[$(EXTRAS)]"
 	@touch $(STAMP)
