@@ -33,10 +33,10 @@ def tiny_ckpts(tmp_path_factory):
     return d / "inf.ckpt", d / "traj.ckpt"
 
 
-def optimize_cfg(tmp_path, ckpts, extra=()):
+def optimize_cfg(tmp_path, ckpts, extra=(), synthetic=True):
+    small = ["dataset.num_sequences=2", "dataset.seconds=[3.0,5.0]", "dataset.people=[2,2]"] if synthetic else []
     return compose("optimize", [
-        f"infiller_ckpt={ckpts[0]}", f"traj_pred_ckpt={ckpts[1]}", "optim=fast", "progress=false",
-        "dataset.num_sequences=2", "dataset.seconds=[3.0,5.0]", "dataset.people=[2,2]",
+        f"infiller_ckpt={ckpts[0]}", f"traj_pred_ckpt={ckpts[1]}", "optim=fast", "progress=false", *small,
         f"results_dir={tmp_path}/results", *extra], output_dir=tmp_path)
 
 
@@ -176,3 +176,35 @@ def test_fitter_reduces_the_loss_and_is_vectorised_over_people():
     assert curve[-1] < curve[0]
     assert res.joints.shape == (2, 30, 24, 3) and res.T_w2c.shape == (30, 4, 4)
     assert max(res.losses["s"]["pen"]) >= 0.0
+
+
+def test_optimize_on_3dpw_format(tmp_path, tiny_ckpts):
+    """optimize.py dataset=3dpw on pickles in 3DPW's real format (written by the scenes tests' helper)."""
+    from test_scenes_pw3d import _write_3dpw
+
+    from glamr.optimize import optimize
+
+    syn = compose("evaluate", ["estimator@dataset.estimator=clean", "results=x"], output_dir=tmp_path / "syn")
+    _write_3dpw(tmp_path / "3dpw", syn)
+    cfg = optimize_cfg(tmp_path, tiny_ckpts, ["dataset=3dpw", f"dataset.root={tmp_path}/3dpw", "dataset.image_size=[1280,720]",
+                                              "run=[glamr,no_opt]"], synthetic=False)
+    summary = optimize(cfg)
+    assert summary["optimized"] == 2
+    rep = summary["report"]["methods"]
+    for m in ("glamr", "no_opt"):
+        assert rep[m]["summary"]["PA-MPJPE"] is not None and rep[m]["summary"]["Rel. trans."] is not None
+
+
+def test_optimize_on_dynamic_h36m_format(tmp_path, tiny_ckpts):
+    from test_scenes_h36m import _write_h36m
+
+    from glamr.optimize import optimize
+
+    _write_h36m(tmp_path / "h36m", T50=600, smpl=True)
+    cfg = optimize_cfg(tmp_path, tiny_ckpts, ["dataset=dynamic_h36m", f"dataset.root={tmp_path}/h36m",
+                                              "dataset.subjects=[S9]", "optim=h36m", "run=[glamr,cam_only]",
+                                              "optim.stages.0.iters=10", "optim.stages.1.iters=10"], synthetic=False)
+    summary = optimize(cfg)
+    assert summary["optimized"] == 2
+    for m in ("glamr", "cam_only"):
+        assert summary["report"]["methods"][m]["summary"]["G-MPJPE"] is not None
