@@ -45,3 +45,35 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"{SHARED_DATA} not present")
     return SHARED_DATA
+
+
+TINY_INFILLER = dict(d_model=16, nhead=2, num_layers=1, ff_dim=32, mlp_hidden=[16], latent_dim=8)
+TINY_TRAJ = dict(lstm_hidden=8, lstm_layers=1, mlp_hidden=[16], latent_dim=8)
+
+
+def save_tiny_checkpoint(module, path):
+    """A Lightning-format checkpoint of an (untrained) module: enough for ``load_from_checkpoint``."""
+    import lightning
+    import torch
+
+    torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams),
+                "pytorch-lightning_version": lightning.__version__, "epoch": 0, "global_step": 0}, path)
+
+
+def write_tiny_checkpoints(folder: Path) -> tuple[Path, Path]:
+    """Untrained tiny infiller and trajectory predictor: the pipeline tests check plumbing, not quality."""
+    import torch
+
+    from glamr.models.infiller import InfillerModule
+    from glamr.models.traj_pred import TrajPredModule
+
+    torch.manual_seed(0)
+    body = {"name": "skeleton", "height": 1.7}
+    save_tiny_checkpoint(InfillerModule(body=body, net=TINY_INFILLER), folder / "inf.ckpt")
+    save_tiny_checkpoint(TrajPredModule(body=body, net=TINY_TRAJ), folder / "traj.ckpt")
+    return folder / "inf.ckpt", folder / "traj.ckpt"
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpts(tmp_path_factory):
+    return write_tiny_checkpoints(tmp_path_factory.mktemp("ckpt"))

@@ -2,7 +2,6 @@
 import subprocess
 import sys
 
-import lightning
 import numpy as np
 import pytest
 import torch
@@ -11,27 +10,6 @@ from conftest import REPO, compose
 from glamr.eval.results import load_result
 from glamr.optim import FitInputs, GlobalFitter, Stage
 from glamr.scenes.record import load_scene_dir
-
-TINY_INFILLER = dict(d_model=16, nhead=2, num_layers=1, ff_dim=32, mlp_hidden=[16], latent_dim=8)
-TINY_TRAJ = dict(lstm_hidden=8, lstm_layers=1, mlp_hidden=[16], latent_dim=8)
-
-
-def save_tiny_checkpoint(module, path):
-    torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams),
-                "pytorch-lightning_version": lightning.__version__, "epoch": 0, "global_step": 0}, path)
-
-
-@pytest.fixture(scope="module")
-def tiny_ckpts(tmp_path_factory):
-    from glamr.models.infiller import InfillerModule
-    from glamr.models.traj_pred import TrajPredModule
-
-    d = tmp_path_factory.mktemp("ckpt")
-    torch.manual_seed(0)
-    save_tiny_checkpoint(InfillerModule(body={"name": "skeleton", "height": 1.7}, net=TINY_INFILLER), d / "inf.ckpt")
-    save_tiny_checkpoint(TrajPredModule(body={"name": "skeleton", "height": 1.7}, net=TINY_TRAJ), d / "traj.ckpt")
-    return d / "inf.ckpt", d / "traj.ckpt"
-
 
 def optimize_cfg(tmp_path, ckpts, extra=(), synthetic=True):
     small = ["dataset.num_sequences=2", "dataset.seconds=[3.0,5.0]", "dataset.people=[2,2]"] if synthetic else []

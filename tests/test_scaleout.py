@@ -142,15 +142,10 @@ def test_trainer_and_launcher_presets_compose(tmp_path):
 
 def test_sharded_optimize_through_submitit_local_then_rerun_skips(tmp_path):
     from glamr.evaluate import evaluate
-    from glamr.models.infiller import InfillerModule
-    from glamr.models.traj_pred import TrajPredModule
+    from conftest import write_tiny_checkpoints
     from glamr.scenes.datasets import load_dataset
-    from test_optimize import TINY_INFILLER, TINY_TRAJ, save_tiny_checkpoint
 
-    torch.manual_seed(0)
-    body = {"name": "skeleton", "height": 1.7}
-    save_tiny_checkpoint(InfillerModule(body=body, net=TINY_INFILLER), tmp_path / "inf.ckpt")
-    save_tiny_checkpoint(TrajPredModule(body=body, net=TINY_TRAJ), tmp_path / "traj.ckpt")
+    write_tiny_checkpoints(tmp_path)
     data = ["dataset.num_sequences=2", "dataset.seconds=[3.0,5.0]", "dataset.people=[1,1]"]
     paths = [f"paths.log_dir={tmp_path}/out", f"paths.cache_dir={tmp_path}/cache"]
     # build the scene cache once, before the jobs start (they would all generate it at the same time)

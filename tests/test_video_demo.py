@@ -6,26 +6,12 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
-from test_optimize import TINY_INFILLER, TINY_TRAJ, save_tiny_checkpoint
 
 pytest.importorskip("mediapipe")
 pytest.importorskip("cv2")
 
 CLIP = "videos/pexels-walking-dynamic-5738706.mp4"
-
-
-@pytest.fixture(scope="module")
-def tiny_ckpts(tmp_path_factory):
-    from glamr.models.infiller import InfillerModule
-    from glamr.models.traj_pred import TrajPredModule
-
-    d = tmp_path_factory.mktemp("ckpt")
-    torch.manual_seed(0)
-    save_tiny_checkpoint(InfillerModule(body={"name": "skeleton", "height": 1.7}, net=TINY_INFILLER), d / "inf.ckpt")
-    save_tiny_checkpoint(TrajPredModule(body={"name": "skeleton", "height": 1.7}, net=TINY_TRAJ), d / "traj.ckpt")
-    return d / "inf.ckpt", d / "traj.ckpt"
 
 
 @pytest.fixture(scope="module")
