@@ -23,6 +23,18 @@ log = logging.getLogger(__name__)
 register_configs()
 
 
+def instantiate(node: Any, **kwargs: Any) -> Any:
+    """``hydra.utils.instantiate`` that lets a :class:`UserError` through as itself (one line, exit 2)."""
+    from hydra.errors import InstantiationException
+
+    try:
+        return hydra.utils.instantiate(node, **kwargs)
+    except InstantiationException as e:
+        if isinstance(e.__cause__, UserError):
+            raise e.__cause__ from None
+        raise
+
+
 def instantiate_list(cfg: DictConfig | None) -> list[Any]:
     """Instantiate every ``_target_`` entry of a mapping (callbacks, loggers)."""
     out: list[Any] = []
@@ -30,7 +42,7 @@ def instantiate_list(cfg: DictConfig | None) -> list[Any]:
         return out
     for _, node in cfg.items():
         if isinstance(node, DictConfig) and "_target_" in node:
-            out.append(hydra.utils.instantiate(node))
+            out.append(instantiate(node))
     return out
 
 
@@ -52,17 +64,17 @@ def train(cfg: DictConfig) -> dict[str, float]:
     import lightning as L
     import torch
 
-    L.seed_everything(cfg.seed, workers=True)
+    L.seed_everything(cfg.seed, workers=True, verbose=False)
     torch.set_float32_matmul_precision("high")
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     save_resolved_config(cfg, out_dir)
 
-    datamodule = hydra.utils.instantiate(cfg.data, _recursive_=False)
-    model = hydra.utils.instantiate(cfg.model, _recursive_=False)
+    datamodule = instantiate(cfg.data, _recursive_=False)
+    model = instantiate(cfg.model, _recursive_=False)
     loggers = instantiate_list(cfg.get("logger"))
     callbacks = instantiate_list(cfg.get("callbacks"))
-    trainer = hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
+    trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
 
     metrics: dict[str, float] = {}
     try:
