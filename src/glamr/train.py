@@ -151,14 +151,15 @@ def _close_logger(lg: Any) -> None:
 def run(cfg: DictConfig) -> float | None:
     try:
         metrics = train(cfg)
-    except UserError:
-        raise
-    except Exception:
-        if is_multirun():
-            # one failed run must not stop the sweep: log it and hand the sweeper a NaN
+    except Exception as e:
+        if not is_multirun():
+            raise
+        # one failed run must not stop the sweep: log it and hand the sweeper a NaN
+        if isinstance(e, UserError):
+            log.error("run failed (the sweep goes on): %s", e)
+        else:
             log.exception("run failed; the sweep goes on")
-            return math.nan
-        raise
+        return math.nan
     monitor = cfg.model.get("monitor")
     return metrics.get(monitor) if monitor else None
 
