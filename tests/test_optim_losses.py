@@ -49,6 +49,11 @@ def test_camera_frame_loss_translation_and_rotation():
     Rz = G.rot_z(torch.tensor(math.pi / 2, dtype=torch.float64)).expand(1, 1, 3, 3)
     # 6D of identity vs rot_z(90): columns (1,0,0),(0,1,0) vs (0,1,0),(-1,0,0): squared diff 4
     assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis, Rz, vis)) == pytest.approx(4.0)
+    # depth weight scales the optical-axis part; relative divides by the estimated depth (3.6 m here)
+    est = w_pelvis + torch.tensor([0.3, 0.0, 0.6], dtype=torch.float64)
+    assert float(camera_frame_loss(w_pelvis, R, T, est, R, vis, depth_weight=0.5)) == pytest.approx(0.09 + 0.18)
+    rel = float(camera_frame_loss(w_pelvis, R, T, est, R, vis, relative=True))
+    assert rel == pytest.approx((0.09 + 0.36) / (3.6 ** 2))
 
 
 def test_trajectory_regularizer_weights_and_circle():

@@ -11,6 +11,8 @@ cam_smooth_order: 1
 traj_rot_weight: 1.0
 # the depth (optical-axis) part of L_traj's translation error; monocular depth is the least reliable
 traj_depth_weight: 1.0
+# L_traj's translation error divided by the estimated depth (scale-free), off as in the paper
+traj_relative: false
 # starting cameras of the optimization on frames where nobody is visible: interpolate between the
 # neighbouring cameras (the first-order smoothness minimiser), or copy the last one (the seed's Eq. 1 rule,
 # always used by the no-optimization baseline)

@@ -38,6 +38,7 @@ class OptimConfig:
     cam_smooth_order: int = 1  # 1: penalise camera velocity, 2: acceleration
     traj_rot_weight: float = 1.0  # rotation vs translation inside L_traj
     traj_depth_weight: float = 1.0  # the depth (optical-axis) part of L_traj's translation error
+    traj_relative: bool = False  # L_traj's translation error relative to the estimated depth
     camera_gaps: str = "interpolate"  # starting cameras where nobody is visible: interpolate | copy
     stages: List[StageConfig] = field(default_factory=list)
 

@@ -112,6 +112,7 @@ class GlobalFitter:
         cam_smooth_order: int = 1,
         traj_rot_weight: float = 1.0,
         traj_depth_weight: float = 1.0,
+        traj_relative: bool = False,
         psi_step_scale: Iterable[float] = PSI_STEP_SCALE,
         progress: bool = True,
     ) -> None:
@@ -121,6 +122,7 @@ class GlobalFitter:
         self.cam_smooth_order = int(cam_smooth_order)
         self.traj_rot_weight = float(traj_rot_weight)
         self.traj_depth_weight = float(traj_depth_weight)
+        self.traj_relative = bool(traj_relative)
         self.progress = progress
         dtype = inputs.psi_hat.dtype
         # d_psi = theta * scale: Adam moves every theta by ~lr per step, and dx, dy, dphi are summed over
@@ -162,7 +164,8 @@ class GlobalFitter:
             out["l2d"] = reprojection_loss(joints, T_w2c, x.K, x.kp2d, x.vis, sigma=self.robust_sigma)
         if weights.get("traj", 0.0):
             out["traj"] = camera_frame_loss(joints[:, :, 0], R, T_w2c, x.est_c_pelvis, x.est_c_R, x.vis,
-                                            rot_weight=self.traj_rot_weight, depth_weight=self.traj_depth_weight)
+                                            rot_weight=self.traj_rot_weight, depth_weight=self.traj_depth_weight,
+                                            relative=self.traj_relative)
         if weights.get("reg", 0.0):
             out["reg"] = trajectory_regularizer(psi, x.psi_hat, x.exists, self.psi_weights)
         if weights.get("cam", 0.0):

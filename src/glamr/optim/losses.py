@@ -70,18 +70,24 @@ def camera_frame_loss(
     vis: torch.Tensor,
     rot_weight: float = 1.0,
     depth_weight: float = 1.0,
+    relative: bool = False,
 ) -> torch.Tensor:
     """Ltraj: the global root mapped into the camera must match the estimator's camera-frame root.
 
     ``w_pelvis`` ``(P, F, 3)``, ``w_R`` ``(P, F, 3, 3)``, estimates ``(P, F, 3)`` / ``(P, F, 3, 3)``.
     Squared translation error (m^2) — its component along the camera's optical axis (depth, where monocular
     estimates are least reliable and the 2D keypoints already constrain scale) weighted by ``depth_weight``
-    — plus ``rot_weight`` times the squared 6D difference of orientations.
+    — plus ``rot_weight`` times the squared 6D difference of orientations. ``relative=True`` divides the
+    translation error by the estimated depth (a scale-free error, so far people do not dominate).
     """
     R, t = T_w2c[:, :3, :3], T_w2c[:, :3, 3]
     c_pelvis = torch.einsum("fij,pfj->pfi", R, w_pelvis) + t[None]
     c_R = R[None] @ w_R
-    d = c_pelvis - torch.nan_to_num(est_c_pelvis)
+    est = torch.nan_to_num(est_c_pelvis)
+    d = c_pelvis - est
+    if relative:
+        # monocular position errors grow with distance: compare relative to the estimated depth
+        d = d / est[..., 2:3].abs().clamp(min=1.0)
     e_t = d[..., :2].square().sum(-1) + depth_weight * d[..., 2].square()
     e_r = (matrix_to_rot6d(c_R) - matrix_to_rot6d(torch.nan_to_num(est_c_R))).square().sum(-1)
     return masked_mean(e_t + rot_weight * e_r, vis)

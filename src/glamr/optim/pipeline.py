@@ -365,5 +365,6 @@ def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, A
     kwargs = dict(psi_weights=list(c["psi_weights"]), robust_sigma=float(c["robust_sigma"]),
                   cam_smooth_order=int(c["cam_smooth_order"]), traj_rot_weight=float(c["traj_rot_weight"]),
                   traj_depth_weight=float(c.get("traj_depth_weight", 1.0)),
+                  traj_relative=bool(c.get("traj_relative", False)),
                   psi_step_scale=list(c["psi_step_scale"]))
     return stages, kwargs, str(c.get("camera_gaps", "interpolate"))
