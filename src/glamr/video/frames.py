@@ -54,11 +54,11 @@ def _fps(stream) -> float:
     return fps if fps > 0 else 30.0
 
 
-def iter_frames(path: str | os.PathLike, info_out: list | None = None) -> Iterator[np.ndarray]:
-    """Yield every frame of the first video stream as ``(H, W, 3)`` uint8 RGB.
+def _decode(path: str | os.PathLike, rgb: bool, info_out: list | None) -> Iterator[np.ndarray | None]:
+    """Decode the first video stream; yields RGB frames (``rgb``) or ``None`` per frame (counting only).
 
-    ``info_out``: when a list is given, a :class:`VideoInfo` (with the final frame count) is appended
-    once decoding finishes.
+    A file that decodes no frame raises :class:`UserError`; a truncated one keeps the frames that decoded.
+    ``info_out`` (a list) receives the :class:`VideoInfo` with the final frame count.
     """
     container = _open(path)
     n = 0
@@ -68,12 +68,11 @@ def iter_frames(path: str | os.PathLike, info_out: list | None = None) -> Iterat
         fps, w, h = _fps(stream), int(stream.width), int(stream.height)
         try:
             for frame in container.decode(stream):
-                yield frame.to_ndarray(format="rgb24")
+                yield frame.to_ndarray(format="rgb24") if rgb else None
                 n += 1
         except Exception as e:  # noqa: BLE001
             if n == 0:
                 raise UserError(f"{path}: not a readable video ({type(e).__name__}: {e})") from None
-            # a truncated file: keep the frames that decoded
     finally:
         container.close()
     if n == 0:
@@ -82,25 +81,21 @@ def iter_frames(path: str | os.PathLike, info_out: list | None = None) -> Iterat
         info_out.append(VideoInfo(str(path), fps, w, h, n))
 
 
+def iter_frames(path: str | os.PathLike, info_out: list | None = None) -> Iterator[np.ndarray]:
+    """Yield every frame of the first video stream as ``(H, W, 3)`` uint8 RGB.
+
+    ``info_out``: when a list is given, a :class:`VideoInfo` (with the final frame count) is appended
+    once decoding finishes.
+    """
+    yield from _decode(path, True, info_out)
+
+
 def probe_video(path: str | os.PathLike) -> VideoInfo:
     """Stream info; ``num_frames`` counts decoded frames (a full decode, no conversion to RGB)."""
-    container = _open(path)
-    try:
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        fps, w, h = _fps(stream), int(stream.width), int(stream.height)
-        n = 0
-        try:
-            for _ in container.decode(stream):
-                n += 1
-        except Exception as e:  # noqa: BLE001
-            if n == 0:
-                raise UserError(f"{path}: not a readable video ({type(e).__name__}: {e})") from None
-    finally:
-        container.close()
-    if n == 0:
-        raise UserError(f"{path}: the video stream has no decodable frames")
-    return VideoInfo(str(path), fps, w, h, n)
+    info: list = []
+    for _ in _decode(path, False, info):
+        pass
+    return info[0]
 
 
 def read_frames(path: str | os.PathLike) -> tuple[np.ndarray, VideoInfo]:
