@@ -52,7 +52,6 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from IPython.display import Markdown, display
-from omegaconf import OmegaConf
 
 from glamr.config import config_dir, register_configs
 

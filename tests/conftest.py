@@ -21,7 +21,7 @@ def compose(config_name: str, overrides: list[str] | None = None, output_dir: Pa
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    from glamr.config import config_dir, register_configs
+    from glamr.config import register_configs
 
     register_configs()
     GlobalHydra.instance().clear()

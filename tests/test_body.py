@@ -1,5 +1,4 @@
 """Body models: skeleton FK properties, pose representations, and the smplx path on a synthetic SMPL file."""
-import math
 import pickle
 
 import numpy as np

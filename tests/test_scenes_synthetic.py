@@ -5,7 +5,6 @@ import math
 import time
 
 import numpy as np
-import pytest
 import torch
 
 from glamr.body import SkeletonBodyModel

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
@@ -25,6 +26,17 @@ def config_dir() -> str:
     if env:
         return str(Path(env).resolve())
     return str((Path(__file__).resolve().parents[3] / "conf"))
+
+
+def to_plain(x: Any) -> Any:
+    """OmegaConf containers (and config dataclasses) -> plain Python dicts/lists, resolved; else unchanged."""
+    from omegaconf import OmegaConf
+
+    if OmegaConf.is_config(x):
+        return OmegaConf.to_container(x, resolve=True)
+    if hasattr(x, "__dataclass_fields__") and not isinstance(x, type):
+        return OmegaConf.to_container(OmegaConf.structured(x), resolve=True)
+    return x
 
 
 def store(group: str, name: str, node: type) -> None:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import fnmatch
 import logging
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -23,11 +23,12 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from ..config import to_plain as _plain
 from ..utils.errors import UserError
 from ..utils.io import atomic_path, write_json_atomic
 from .record import MotionSequence, sequence_joints
 from .resample import finite_segments, torch_threads
-from .sources import SPLITS, LoadReport, _get, _plain, load_source, source_files
+from .sources import SPLITS, LoadReport, _get, load_source, source_files
 
 log = logging.getLogger(__name__)
 

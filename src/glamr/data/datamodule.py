@@ -18,7 +18,6 @@ Batch (B windows of T = ``window`` frames), float32 unless noted:
 from __future__ import annotations
 
 import logging
-import math
 from typing import Any, Iterator
 
 import lightning as L
@@ -31,7 +30,8 @@ from ..geometry import matrix_to_rot6d
 from ..utils.errors import UserError
 from .cache import MotionArrays, load_split, prepare_cache, read_manifest
 from .occlusion import DropFrames, sample_rng, window_occlusion
-from .sources import SPLITS, _plain
+from ..config import to_plain as _plain
+from .sources import SPLITS
 
 log = logging.getLogger(__name__)
 

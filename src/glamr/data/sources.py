@@ -15,6 +15,7 @@ from typing import Any, Callable
 import torch
 from tqdm.auto import tqdm
 
+from ..config import to_plain as _plain
 from ..utils.errors import MissingFileError, UserError
 from .amass import AMASS_TEST_SUBSETS, BadFile, amass_split, find_amass_files, read_amass_npz, stable_fraction
 from .record import MotionSequence
@@ -187,14 +188,3 @@ def _load_bvh(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: boo
         out[assign.get(s.name.split("#")[0], "train")].append(s)
     return out
 
-
-def _plain(x: Any) -> Any:
-    """OmegaConf containers -> plain Python (joint maps, fps overrides)."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(x, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(x, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    return x

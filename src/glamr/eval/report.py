@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..body import FOOT_JOINTS, joint_subset
+from ..body import joint_subset
 from ..geometry import aa_to_matrix
 from ..utils.io import write_json_atomic, write_text_atomic
 from . import metrics as M

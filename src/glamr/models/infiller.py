@@ -11,15 +11,14 @@ excluded; ``vis (B, T)`` True = visible, ``pad (B, T)`` True = real frame (real 
 from __future__ import annotations
 
 import logging
-import math
 from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from ..body import build_body_model
+from ..config import to_plain as _plain
 from ..geometry import aa_to_rot6d, rot6d_to_aa, rot6d_to_matrix
 from .baselines import hold_infill, slerp_infill
 from .components import MLP, QueryTransformer, TimeEncoding, TransformerStack
@@ -212,12 +211,6 @@ def format_table(rows: dict[str, float], num_samples: int) -> str:
     lines = ["PA-MPJPE on occluded frames (mm)", "-" * 48]
     lines += [f"{names[k]:<38}{v:10.1f}" for k, v in rows.items()]
     return "\n".join(lines)
-
-
-def _plain(x: Any) -> Any:
-    if isinstance(x, DictConfig):
-        return OmegaConf.to_container(x, resolve=True)
-    return x
 
 
 # ------------------------------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from ..body import build_body_model
+from ..config import to_plain as _plain
 from ..geometry import (
     PSI_DIM,
     aa_to_matrix,
@@ -33,7 +34,6 @@ from ..geometry import (
 from .baselines import standing_still, walk_straight
 from .components import MLP, BiLSTM, masked_mean
 from .cvae import CVAE, DiagGaussian, GaussianHead
-from .infiller import _plain
 from .module import CVAEModule
 from .metrics import WeightedMean, root_errors
 

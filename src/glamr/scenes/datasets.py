@@ -18,6 +18,7 @@ from typing import Any, Callable
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from ..config import to_plain as _plain
 from ..utils.errors import MissingFileError, UserError
 from ..utils.io import write_json_atomic
 from .record import FORMAT_VERSION, SceneRecord, load_scene, save_scene
@@ -30,16 +31,6 @@ log = logging.getLogger(__name__)
 GENERATOR_VERSION = 2
 
 _IGNORED_KEYS = ("cache_dir", "scene_dir", "eval_joints", "metrics")
-
-
-def _plain(cfg: Any) -> Any:
-    if cfg is None:
-        return None
-    if OmegaConf.is_config(cfg):
-        return OmegaConf.to_container(cfg, resolve=True)
-    if hasattr(cfg, "__dataclass_fields__"):
-        return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
-    return cfg
 
 
 def _as_config(cfg: Any) -> DictConfig:

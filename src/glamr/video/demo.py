@@ -27,6 +27,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..config import to_plain as _plain
 from ..utils.errors import MissingFileError, UserError
 from ..utils.io import write_json_atomic
 
@@ -66,12 +67,6 @@ def compose_video_config(overrides: Sequence[str] = (), video_stem: str = "video
         GlobalHydra.instance().clear()
     OmegaConf.set_struct(cfg, True)
     return cfg
-
-
-def _plain(node: Any) -> Any:
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(node, resolve=True)
 
 
 def _sig(*parts: Any) -> str:
@@ -150,7 +145,6 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     video = Path(video_path).expanduser()
     cfg = compose_video_config(list(overrides), video_stem=video.stem or "video")
     require_video_extra()
-    from omegaconf import OmegaConf
 
     from ..body import build_body_model
     from ..eval.results import load_result, save_result

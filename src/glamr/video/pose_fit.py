@@ -311,9 +311,6 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
     x_body = matrix_to_rot6d(torch.eye(3, dtype=dt).expand(T, 23, 3, 3)).clone().requires_grad_(True)
     ident6 = matrix_to_rot6d(torch.eye(3, dtype=dt))
     prior_w = torch.where(terms.free[1:], float(c["free_prior_weight"]), float(c["prior_weight"]))
-    rest = body.rest_joints(betas_t[None] if n_betas else None).to(dt)
-    rest = rest[0] if rest.dim() == 3 else rest
-    j0 = rest[0]
     nvis = vis.sum().clamp(min=1).to(dt)
 
     def pose_terms(x_root: torch.Tensor, x_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
