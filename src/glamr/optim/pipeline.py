@@ -95,14 +95,10 @@ def interpolate_track(x: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _dtype() -> torch.dtype:
-    return torch.float32
-
-
 def prepare_person(i: int, p: PersonTrack, body: BodyModel, spec: MethodSpec, infiller: Any = None,
                    traj_pred: Any = None, num_samples: int = 0, seed: int = 0) -> PersonPrep:
     """Infill and (optionally) predict one person's track."""
-    dt = _dtype()
+    dt = torch.float32
     vis = torch.as_tensor(p.vis, dtype=torch.bool)
     pose = torch.as_tensor(np.nan_to_num(p.est_body_pose), dtype=dt)
     betas = torch.as_tensor(p.est_betas, dtype=dt)
@@ -358,9 +354,9 @@ def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, A
 
     ``ValueError`` names a bad stage key.
     """
-    from omegaconf import OmegaConf
+    from ..config import to_plain
 
-    c = OmegaConf.to_container(optim_cfg, resolve=True) if OmegaConf.is_config(optim_cfg) else dict(optim_cfg)
+    c = dict(to_plain(optim_cfg))
     stages = [Stage.from_config(s) for s in c.get("stages", [])]
     kwargs = dict(psi_weights=list(c["psi_weights"]), robust_sigma=float(c["robust_sigma"]),
                   cam_smooth_order=int(c["cam_smooth_order"]), traj_rot_weight=float(c["traj_rot_weight"]),
