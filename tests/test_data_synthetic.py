@@ -94,3 +94,23 @@ def test_foot_sliding_small(seqs):
     lab, det = np.concatenate(labelled).mean(), np.concatenate(detected).mean()
     print(f"foot sliding: labelled contact {lab:.3f} m/s, height-detected contact {det:.3f} m/s")
     assert lab < 0.1 and det < 0.2
+
+
+def test_planted_feet_keep_their_yaw_through_turns(seqs):
+    """Turns show in the body pose: a stance foot does not spin on the ground while the pelvis turns over it
+    (so heading change is observable from the body pose alone, as the trajectory predictor needs)."""
+    body = SkeletonBodyModel()
+    foot_rate, heading_rate = [], []
+    for s in seqs:
+        j = sequence_joints(body, s)
+        c = s.meta["contact"]
+        for ankle, toe, k in ((7, 10, 0), (8, 11, 1)):
+            v = j[:, toe, :2] - j[:, ankle, :2]
+            yaw = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
+            foot_rate.append(np.abs(np.diff(yaw))[c[1:, k] & c[:-1, k]] * 30)
+        across = j[:, 1, :2] - j[:, 2, :2]  # pelvis left-right axis
+        h = np.unwrap(np.arctan2(across[:, 1], across[:, 0]))
+        heading_rate.append(np.abs(np.diff(h)) * 30)
+    foot, head = np.degrees(np.concatenate(foot_rate).mean()), np.degrees(np.concatenate(heading_rate).mean())
+    print(f"stance-foot yaw rate {foot:.1f} deg/s, pelvis yaw rate {head:.1f} deg/s")
+    assert foot < 5.0 and head > 3 * foot

@@ -6,6 +6,11 @@ smooth heading changes, and arm gestures (wave, point, reach up, clap) laid over
 cycle with a speed-dependent stride, cadence and duty factor (stance fraction); knees flex in swing, arms
 swing against the legs, the torso leans with speed and into turns.
 
+Turns show in the body pose, as in real motion (the trajectory predictor sees the body pose only): a foot
+on the ground keeps its world yaw while the pelvis turns over it (the hip turns the other way), the swing
+foot is turned to where the body will face half-way through its next stance, and the spine and head lead
+into the turn.
+
 Foot contact: the root is moved so that the feet in stance stay where they were put down (the root
 displacement is the weighted mean of the stance ankles' displacement in the body's own motion, stance
 feet kept flat), and vertically so that the lowest foot point touches the ground; flight phases (running,
@@ -131,6 +136,26 @@ def _hermite_swing(u: np.ndarray, m: np.ndarray) -> np.ndarray:
     return -h00 + m * h10 + h01 + m * h11
 
 
+def _foot_yaw(heading: np.ndarray, stance: np.ndarray) -> np.ndarray:
+    """Yaw of one foot relative to the pelvis heading: held in the world while the foot is on the ground
+    (planted at the heading of mid-stance), turned smoothly during the swing to its next planted yaw."""
+    T = len(heading)
+    edges = np.diff(np.concatenate([[0], stance.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    if len(starts) == 0:
+        return np.zeros(T)
+    foot = np.full(T, np.nan)
+    for a, b in zip(starts, stops):
+        foot[a:b] = heading[(a + b - 1) // 2]
+    for b, a in zip(stops[:-1], starts[1:]):  # swing between two stances
+        u = (np.arange(b, a) - b + 1) / (a - b + 1)
+        foot[b:a] = foot[b - 1] + (foot[a] - foot[b - 1]) * _smoothstep(u)
+    rel = foot - heading
+    rel[:starts[0]] = rel[starts[0]]
+    rel[stops[-1]:] = rel[stops[-1] - 1]
+    return rel
+
+
 def _leg(phase: np.ndarray, duty: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Gait pattern of one leg at cycle phase ``phase`` in [0, 1): sweep s, lift l, stance mask, weight, swing u."""
     stance = phase < duty
@@ -216,6 +241,8 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
     bank = -np.arctan(speed * turn / GRAVITY)  # lean into turns
     pelvis_pitch = 0.3 * lean + 0.15 * crouch
     sway = gaussian_filter1d(rng.normal(0, 1, T), 0.8 * fps) * 3 * (1 - gait) * _DEG * 6
+    heading_rel = np.cumsum(turn) * dt  # heading change since the first frame (its start is drawn below)
+    pelvis_yaw = -gait * 6 * _DEG * legs["L"][0] * cos_d
     R_local = np.tile(np.eye(3), (T, 24, 1, 1))
     contact_w = np.zeros((T, 2))
     stance_mask = np.zeros((T, 2), bool)
@@ -233,18 +260,20 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
         knee_R, ankle_R = _rx(knee), _rx(ankle)
         if sign < 0:
             hip_R, knee_R, ankle_R = _mirror(hip_R), _mirror(knee_R), _mirror(ankle_R)
+        # the planted foot does not spin on the ground: the hip takes up the pelvis' turn (about body y = up)
+        foot_yaw = np.clip(_foot_yaw(heading_rel + pelvis_yaw, stance & (gait > 0.1)), -35 * _DEG, 35 * _DEG)
+        hip_R = _ry(foot_yaw * np.clip(2.0 * gait, 0.0, 1.0)) @ hip_R
         R_local[:, 1 + k], R_local[:, 4 + k], R_local[:, 7 + k] = hip_R, knee_R, ankle_R
         w_k = np.where(stance, gait * w + (1 - gait) * 0.5, (1 - gait) ** 3 * 0.5)
         contact_w[:, k] = np.where(flight, 0.0, w_k)
         stance_mask[:, k] = (stance | (gait < 0.1)) & ~flight
 
-    sL = legs["L"][0]
-    pelvis_yaw = -gait * 6 * _DEG * sL * cos_d
     breathe = 1.0 * _DEG * np.sin(2 * math.pi * 0.25 * t + rng.random() * 6)
     spine_pitch = (0.7 * lean + 0.2 * crouch) / 3 + breathe / 3
+    turn_lead = np.clip(0.3 * turn, -0.5, 0.5)  # the upper body leads into a turn (rad per rad/s)
     for j in (3, 6, 9):
-        R_local[:, j] = _ry(-0.6 * pelvis_yaw / 3) @ _rx(spine_pitch)
-    look = gaussian_filter1d(rng.normal(0, 1, T), 1.0 * fps) * 25 * _DEG * (1 - 0.7 * gait) * 3
+        R_local[:, j] = _ry((-0.6 * pelvis_yaw + turn_lead) / 3) @ _rx(spine_pitch)
+    look = gaussian_filter1d(rng.normal(0, 1, T), 1.0 * fps) * 25 * _DEG * (1 - 0.7 * gait) * 3 + 0.6 * turn_lead
     R_local[:, 12] = _rx(-0.4 * lean + 0.5 * head_pitch)
     R_local[:, 15] = _ry(np.clip(look, -40 * _DEG, 40 * _DEG)) @ _rx(-0.3 * lean + 0.5 * head_pitch)
 
@@ -311,7 +340,7 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
     pose_rv[:, 20:22] += wrist_noise
 
     # root orientation: heading, stood up, pelvis yaw / pitch / bank
-    heading = rng.uniform(-math.pi, math.pi) + np.cumsum(turn) * dt
+    heading = rng.uniform(-math.pi, math.pi) + heading_rel
     R_root = _rz(heading) @ _rx(np.full(T, math.pi / 2)) @ _rz(bank) @ _ry(pelvis_yaw) @ _rx(pelvis_pitch)
     root_rv = roma.rotmat_to_rotvec(torch.as_tensor(R_root)).numpy()
 
