@@ -63,8 +63,10 @@ def test_scene_record_is_consistent(cfg_factory):
     sc = generate_scene([walk_motion(300, 1), walk_motion(200, 2)], "s", cfg.dataset, body, rng, num_frames=300)
     assert sc.num_frames == 300 and len(sc.persons) == 2 and sc.gt_T_w2c.shape == (300, 4, 4)
     p1 = sc.persons[1]
-    assert p1.num_frames == 200 and p1.frames[-1] <= 299
+    assert p1.num_frames <= 200 and p1.frames[-1] <= 299
     for p in sc.persons:
+        # a track runs from the first to the last frame the person is seen (dataset.track_span=visible)
+        assert p.vis[0] and p.vis[-1]
         v = p.vis
         assert v.any()
         # clean estimator: camera-frame estimate == GT mapped by the GT camera (world_to_camera semantics)
@@ -112,3 +114,28 @@ def test_split_cached_and_fast(cfg_factory):
     # some scenes have frames where a person is out of view, and the camera moves
     assert any((~p.vis).any() for s in scenes for p in s.persons)
     assert all(np.ptp(s.gt_T_w2c, axis=0).max() > 1e-3 for s in scenes)
+
+
+def test_track_span(cfg_factory):
+    """``track_span=visible`` trims each track to first..last sighting; ``scene`` keeps the whole motion."""
+    motions = [walk_motion(300, 1), walk_motion(200, 2)]
+    out = {}
+    for span in ("visible", "scene"):
+        cfg = cfg_factory("evaluate", [f"dataset.track_span={span}", "dataset.camera.modes=[pan]", "results=unused"])
+        out[span] = generate_scene(motions, "s", cfg.dataset, SkeletonBodyModel(), np.random.default_rng(5),
+                                   num_frames=300)
+    for full, cut in zip(out["scene"].persons, out["visible"].persons):
+        seen = np.flatnonzero(full.vis)
+        assert full.num_frames in (300, 200)
+        np.testing.assert_array_equal(cut.frames, full.frames[seen[0]:seen[-1] + 1])
+        np.testing.assert_array_equal(cut.gt_joints, full.gt_joints[seen[0]:seen[-1] + 1])
+        np.testing.assert_array_equal(cut.est_trans, full.est_trans[seen[0]:seen[-1] + 1])
+        np.testing.assert_array_equal(cut.est_betas, full.est_betas)
+    assert any(c.num_frames < f.num_frames for f, c in zip(out["scene"].persons, out["visible"].persons))
+    bad = cfg_factory("evaluate", ["dataset.track_span=all", "results=unused"])
+    import pytest
+
+    from glamr.utils.errors import UserError
+
+    with pytest.raises(UserError, match="dataset.track_span"):
+        generate_scene(motions, "s", bad.dataset, SkeletonBodyModel(), np.random.default_rng(5), num_frames=300)

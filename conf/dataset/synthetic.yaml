@@ -20,6 +20,9 @@ min_distance: 1.0
 spread: 3.0
 min_box_inside: 0.8
 min_visible_fraction: 0.1
+# a track spans a person's first to last visible frame, as a tracker sees it (occluded frames in between are
+# the infiller's); `scene` keeps the whole motion, unseen head and tail included
+track_span: visible
 camera:
   modes: [pan, dolly, orbit]
   distance: [4.0, 8.0]

@@ -73,6 +73,7 @@ class SyntheticDatasetConfig:
     spread: float = 3.0  # start positions within this radius (m)
     min_box_inside: float = 0.8  # visible only when this fraction of the box is in the image
     min_visible_fraction: float = 0.1  # redraw the camera until every person is visible this often
+    track_span: str = "visible"  # visible: a track runs from a person's first to last visible frame; scene: whole motion
     camera: CameraMotionConfig = field(default_factory=CameraMotionConfig)
     window: WindowConfig = field(default_factory=WindowConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)

@@ -32,6 +32,7 @@ import torch
 
 from ..data.record import MotionSequence
 from ..geometry import aa_to_matrix, intrinsics_from_image_size
+from ..utils.errors import UserError
 from .camera import world_to_camera
 from .estimator import ou_noise, simulate_estimates
 from .record import PersonTrack, SceneRecord
@@ -177,8 +178,6 @@ def _camera(pelvis: np.ndarray, cam: Any, rng: np.random.Generator, fps: float) 
         pos = follow + dist * np.stack([np.cos(ang), np.sin(ang), np.zeros(F)], axis=-1)
         look = follow
     else:
-        from ..utils.errors import UserError
-
         raise UserError(f"dataset.camera.modes: unknown camera mode {mode!r} (static, pan, dolly, orbit)")
     pos = pos.copy()
     pos[:, 2] = height
@@ -259,6 +258,9 @@ def _views(placed, starts, joints, T_w2c, K, cfg, rng, fps) -> list[dict]:
 
 def _tracks(placed, joints, views, K, cfg, body, rng, fps) -> list[PersonTrack]:
     w, h = (int(v) for v in cfg.image_size)
+    span = str(cfg.get("track_span", "visible"))
+    if span not in ("visible", "scene"):
+        raise UserError(f"dataset.track_span={span!r}: choose visible or scene")
     persons = []
     for i, (m, jw, v) in enumerate(zip(placed, joints, views)):
         j0 = _pelvis_rest(body, m.betas)
@@ -273,7 +275,17 @@ def _tracks(placed, joints, views, K, cfg, body, rng, fps) -> list[PersonTrack]:
             gt_body_pose=m.body_pose, gt_root_orient=m.root_orient, gt_trans=m.trans, gt_betas=m.betas,
             gt_joints=jw, gender=m.gender, id=f"{i}:{m.name}",
         ))
+        if span == "visible" and v["vis"].any():  # what a tracker knows: first to last sighting
+            seen = np.flatnonzero(v["vis"])
+            persons[-1] = _slice_track(persons[-1], int(seen[0]), int(seen[-1]) + 1)
     return persons
+
+
+def _slice_track(p: PersonTrack, a: int, b: int) -> PersonTrack:
+    """The track's frames ``[a, b)`` (indices into the track, not scene frames)."""
+    kw = {k: (v[a:b] if isinstance(v, np.ndarray) and k not in ("est_betas", "gt_betas") else v)
+          for k, v in vars(p).items()}
+    return PersonTrack(**kw)
 
 
 def generate_synthetic(cfg: Any, body: torch.nn.Module, motion_fn: MotionFn) -> list[SceneRecord]:
@@ -288,8 +300,6 @@ def generate_synthetic(cfg: Any, body: torch.nn.Module, motion_fn: MotionFn) -> 
         P = int(rng.integers(int(cfg.people[0]), int(cfg.people[1]) + 1))
         motions = list(motion_fn(P, F, int(rng.integers(2**31))))
         if len(motions) < P:
-            from ..utils.errors import UserError
-
             raise UserError(f"the motion source gave {len(motions)} sequences, the scene needs {P}")
         scenes.append(generate_scene(motions[:P], f"{cfg.split}_{i:03d}", cfg, body, rng, num_frames=F))
     return scenes
