@@ -75,11 +75,11 @@ def main() -> None:
                            f"dataset.seconds=[{args.seconds},{args.seconds}]", f"dataset.people=[{P},{P}]"])
             scene = load_dataset(cfg.dataset, cfg.body, None)[0]
             body = build_body_model(cfg.body)
-            stages, fit_kwargs, camera_gaps = fit_settings(cfg.optim)
+            stages, fit_kwargs, scene_kwargs = fit_settings(cfg.optim)
             iters = sum(s.iters for s in stages)
             t0 = time.perf_counter()
             res, info = optimize_scene(scene, body, MethodSpec("glamr"), stages, inf, traj, fit_kwargs,
-                                       progress=False, camera_gaps=camera_gaps)
+                                       progress=False, **scene_kwargs)
             total = time.perf_counter() - t0
             nets = info["seconds"]["networks"]
             fit = total - nets

@@ -187,13 +187,13 @@ from glamr.optim.pipeline import fit_settings, method_table, optimize_scene
 
 methods = method_table(ocfg.methods)
 run = ["glamr", "no_opt", "cam_only"]
-stages, fit_kwargs, camera_gaps = fit_settings(ocfg.optim)
+stages, fit_kwargs, scene_kwargs = fit_settings(ocfg.optim)
 results_dir = OUT / "results"
 results, infos = {}, {}
 for name in run:
     res, info = optimize_scene(scene, body, methods[name], stages, infiller, traj_pred, fit_kwargs,
                                min_visible=int(ocfg.min_visible_frames), seed=SEED, progress=False,
-                               camera_gaps=camera_gaps)
+                               **scene_kwargs)
     save_result(results_dir / name / f"{scene.name}.npz", res)
     results[name], infos[name] = res, info
     print(f"{name:9s} {info['seconds']['total']:6.1f} s")

@@ -131,6 +131,16 @@ def test_placement_recovers_yaw_and_ground_shift():
     A_hat2 = placement_to_reference(G.compose(G.invert(A), C_slow), vis_p, C_slow, vis_r)
     assert torch.allclose(A_hat2[:3, :3], A[:3, :3], atol=1e-9)
     assert torch.allclose(A_hat2[:3, 3], A[:3, 3], atol=0.02)
+    # never visible together, fast camera: the frames closest in time decide, not the average over the track
+    F = 120
+    C_fast = G.make_transform(torch.eye(3, dtype=torch.float64).expand(F, 3, 3),
+                              torch.stack([torch.linspace(0, 12.0, F, dtype=torch.float64),
+                                           torch.zeros(F, dtype=torch.float64), torch.ones(F, dtype=torch.float64)], -1))
+    vis_ref, vis_person = torch.zeros(F, dtype=torch.bool), torch.zeros(F, dtype=torch.bool)
+    vis_ref[:40], vis_person[44:] = True, True  # 4 frames where nobody is seen, then only the person
+    A_hat3 = placement_to_reference(G.compose(G.invert(A), C_fast), vis_person, C_fast, vis_ref)
+    assert torch.allclose(A_hat3[:3, :3], A[:3, :3], atol=1e-9)
+    assert (A_hat3[:3, 3] - A[:3, 3]).norm() < 1.0  # the camera moves 0.1 m per frame; nearest frames 5 apart
 
 
 def test_interpolated_camera_gaps():

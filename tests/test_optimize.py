@@ -186,3 +186,27 @@ def test_optimize_on_dynamic_h36m_format(tmp_path, tiny_ckpts):
     assert summary["optimized"] == 2
     for m in ("glamr", "cam_only"):
         assert summary["report"]["methods"][m]["summary"]["G-MPJPE"] is not None
+
+
+def test_pose_smoothing_reduces_jitter_and_leaves_occluded_frames():
+    from glamr.optim.pipeline import smooth_pose
+
+    g = torch.Generator().manual_seed(0)
+    T = 90
+    t = torch.arange(T, dtype=torch.float64) / 30.0
+    clean = torch.zeros(T, 23, 3, dtype=torch.float64)
+    clean[:, :, 0] = 0.6 * torch.sin(2 * torch.pi * 1.0 * t)[:, None]  # a 1 Hz swing on every joint
+    noisy = clean + 0.08 * torch.randn(T, 23, 3, generator=g, dtype=torch.float64)
+    vis = torch.ones(T, dtype=torch.bool)
+    vis[40:50] = False
+    noisy[~vis] = 7.0  # whatever an occluded frame holds is kept and never averaged in
+    out = smooth_pose(noisy, vis, 1.0)
+    err = lambda x: (x[vis] - clean[vis]).norm(dim=-1).mean()  # noqa: E731
+    assert err(out) < 0.6 * err(noisy)
+    assert torch.equal(out[~vis], noisy[~vis])
+    assert torch.equal(smooth_pose(noisy, vis, 0.0), noisy)
+    # rotations near pi (sign flips of the quaternion) do not average to garbage
+    flip = torch.zeros(T, 1, 3, dtype=torch.float64)
+    flip[:, 0, 2] = torch.pi - 0.01 + 0.02 * (torch.arange(T) % 2)
+    sm = smooth_pose(flip, torch.ones(T, dtype=torch.bool), 1.0)
+    assert (sm.norm(dim=-1) > torch.pi - 0.05).all()

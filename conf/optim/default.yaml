@@ -1,5 +1,9 @@
-# Global optimization schedule (SPEC section 5). Loss weights (l2d, traj, reg, cam, pen) are the paper's
-# 3DPW values; optim=h36m switches the penetration term off (one person per video).
+# Global optimization schedule (SPEC section 5). Stages and w_psi are the paper's; the loss weights
+# (l2d, traj, reg, cam, pen) are set from the residuals of each term at the ground truth on a validation
+# split of the synthetic scenes (weight ~ number of residuals / mean residual, relative to l2d; see
+# docs/ARCHITECTURE.md "Loss weights"): with our term definitions the paper's 3DPW weights
+# (1, 1e5, 100, 1e4, 1e5) overfit the camera-frame depth (L_traj at its optimum falls ~10x below its value
+# at the truth). optim=paper: the paper's 3DPW weights; optim=h36m: its Human3.6M weights (no penetration).
 defaults:
   - optim_schema
   - _self_
@@ -17,15 +21,18 @@ traj_relative: false
 # neighbouring cameras (the first-order smoothness minimiser), or copy the last one (the seed's Eq. 1 rule,
 # always used by the no-optimization baseline)
 camera_gaps: interpolate
+# Gaussian smoothing (frames) of the estimated body pose over visible frames before infilling and trajectory
+# prediction: per-frame estimator jitter otherwise reads as heading change to the trajectory predictor
+pose_smooth_sigma: 1.0
 stages:
   # a short first stage at a higher rate, then the paper's 500 iterations at lr 1e-3
   - name: warmup
     vars: [traj, camera]
     lr: 1.0e-2
     iters: 200
-    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 1.0e5}
+    weights: {l2d: 1.0, traj: 5.0, reg: 0.1, cam: 200.0, pen: 1.0e3}
   - name: main
     vars: [traj, camera]
     lr: 1.0e-3
     iters: 500
-    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 1.0e5}
+    weights: {l2d: 1.0, traj: 5.0, reg: 0.1, cam: 200.0, pen: 1.0e3}

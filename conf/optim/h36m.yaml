@@ -1,4 +1,4 @@
-# Human3.6M weights: (1, 1e5, 100, 1e4, 0) — one person per video, no penetration term.
+# Human3.6M: the paper's weights (1, 1e5, 100, 1e4, 0) — one person per video, no penetration term.
 defaults:
   - default
   - _self_

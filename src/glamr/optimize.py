@@ -73,7 +73,7 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
     traj_pred = load_network(cfg, "traj_pred_ckpt") if needs_pred else None
     body = build_body_model(cfg.body)
     try:
-        stages, fit_kwargs, camera_gaps = fit_settings(cfg.optim)
+        stages, fit_kwargs, scene_kwargs = fit_settings(cfg.optim)
     except ValueError as e:
         raise UserError(str(e)) from None
 
@@ -101,7 +101,7 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
         result, info = optimize_scene(sc, body, spec, stages, infiller, traj_pred, fit_kwargs,
                                       min_visible=int(cfg.min_visible_frames), num_samples=int(cfg.num_samples),
                                       seed=int(cfg.seed), progress=bool(cfg.progress),
-                                      camera_gaps=camera_gaps)
+                                      **scene_kwargs)
         result.meta["config"] = {"optim": OmegaConf.to_container(cfg.optim, resolve=True),
                                  "method": OmegaConf.to_container(cfg.methods[name], resolve=True)}
         result.meta["losses"] = info.get("losses", {})

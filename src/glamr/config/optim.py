@@ -40,6 +40,7 @@ class OptimConfig:
     traj_depth_weight: float = 1.0  # the depth (optical-axis) part of L_traj's translation error
     traj_relative: bool = False  # L_traj's translation error relative to the estimated depth
     camera_gaps: str = "interpolate"  # starting cameras where nobody is visible: interpolate | copy
+    pose_smooth_sigma: float = 1.0  # frames; temporal smoothing of the estimated body pose (0: off)
     stages: List[StageConfig] = field(default_factory=list)
 
 

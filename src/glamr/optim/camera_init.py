@@ -95,13 +95,17 @@ def init_cameras(C_implied: torch.Tensor, vis: torch.Tensor, gaps: str = "copy")
 
 
 def placement_to_reference(
-    C_person: torch.Tensor, vis_person: torch.Tensor, C_ref: torch.Tensor, vis_ref: torch.Tensor
+    C_person: torch.Tensor, vis_person: torch.Tensor, C_ref: torch.Tensor, vis_ref: torch.Tensor,
+    tau: float = 3.0,
 ) -> torch.Tensor:
     """Yaw + ground-plane transform ``A`` ``(4, 4)`` that maps a person's world into the reference's world.
 
     ``C_person``/``C_ref`` ``(F, 4, 4)`` implied cameras, with visibility ``(F,)``. For each frame where the
-    person is visible, the reference camera of the nearest frame where the reference is visible is used;
-    ``A`` is the z-rotation and xy translation closest to the average of ``C_ref C_person^-1``.
+    person is visible, the reference camera of the nearest frame where the reference is visible is used,
+    weighted by ``exp(-gap / tau)`` (``gap`` frames to that nearest frame): frames both see count fully, and
+    when the two are never visible together the frames closest in time decide (the camera moves little over
+    a few frames, much over seconds). ``A`` is the z-rotation and xy translation closest to the weighted
+    average of ``C_ref C_person^-1``.
     """
     F = C_person.shape[0]
     dtype, device = C_person.dtype, C_person.device
@@ -109,15 +113,19 @@ def placement_to_reference(
         return torch.eye(4, dtype=dtype, device=device)
     idx = torch.arange(F, device=device)
     ref_idx = idx[vis_ref]
-    nearest = ref_idx[(idx[:, None] - ref_idx[None, :]).abs().argmin(dim=1)]  # (F,)
+    dist = (idx[:, None] - ref_idx[None, :]).abs()
+    nearest = ref_idx[dist.argmin(dim=1)]  # (F,)
+    gap = dist.amin(dim=1)[vis_person].to(dtype)
+    w = torch.exp(-(gap - gap.min()) / tau)
+    w = (w / w.sum())[:, None]
     M = compose(C_ref[nearest], invert(C_person))[vis_person]  # (n, 4, 4)
     # closest yaw to the mean rotation: maximise trace(Rz^T Rbar) over the z rotation
-    Rbar = M[:, :3, :3].mean(0)
+    Rbar = (M[:, :3, :3] * w[..., None]).sum(0)
     yaw = torch.atan2(Rbar[1, 0] - Rbar[0, 1], Rbar[0, 0] + Rbar[1, 1])
     Rz = rot_z(yaw)
     # translation: A x = Rz x + t must carry the person-world camera centres onto the reference's
     cam_pos = C_person[vis_person][:, :3, 3]
     target = C_ref[nearest][vis_person][:, :3, 3]
-    t = (target - cam_pos @ Rz.T).mean(0)
+    t = ((target - cam_pos @ Rz.T) * w).sum(0)
     t = torch.cat([t[:2], t.new_zeros(1)])
     return make_transform(Rz, t)

@@ -13,11 +13,13 @@ slerp. ``no_traj_pred``: camera trajectory + optimization. ``cam_only``: slerp /
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
+import roma
 import torch
 
 from ..body import BodyModel
@@ -95,12 +97,42 @@ def interpolate_track(x: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def smooth_pose(body_pose: torch.Tensor, vis: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Gaussian temporal smoothing (``sigma`` frames) of joint rotations ``(T, J, 3)`` over visible frames.
+
+    Quaternions are sign-aligned frame to frame, averaged with a visibility-weighted Gaussian window (so
+    invisible frames neither contribute nor change) and renormalised. Frame-wise estimator jitter otherwise
+    reaches the trajectory predictor, which reads heading change from small joint motions (feet, hips).
+    """
+    if sigma <= 0 or body_pose.shape[0] < 2 or not bool(vis.any()):
+        return body_pose
+    q = roma.rotvec_to_unitquat(body_pose.double())  # (T, J, 4)
+    sign = torch.where((q[1:] * q[:-1]).sum(-1) < 0, -1.0, 1.0).to(q.dtype)
+    q = q * torch.cat([torch.ones_like(sign[:1]), torch.cumprod(sign, 0)])[..., None]
+    r = int(math.ceil(3 * sigma))
+    k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=q.dtype) / sigma) ** 2)
+    w = vis.to(q.dtype)
+    T = q.shape[0]
+
+    def conv(x: torch.Tensor) -> torch.Tensor:  # (T, C) along time, zero padding
+        y = torch.nn.functional.conv1d(x.T[:, None], k[None, None], padding=r)[:, 0].T
+        return y[:T]
+
+    num = conv((q * w[:, None, None]).reshape(T, -1)).reshape(q.shape)
+    den = conv(w[:, None])[:, :, None]
+    out = num / den.clamp(min=1e-9)
+    out = out / out.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+    out = torch.where(vis[:, None, None], roma.unitquat_to_rotvec(out).to(body_pose.dtype), body_pose)
+    return out
+
+
 def prepare_person(i: int, p: PersonTrack, body: BodyModel, spec: MethodSpec, infiller: Any = None,
-                   traj_pred: Any = None, num_samples: int = 0, seed: int = 0) -> PersonPrep:
-    """Infill and (optionally) predict one person's track."""
+                   traj_pred: Any = None, num_samples: int = 0, seed: int = 0,
+                   pose_smooth_sigma: float = 0.0) -> PersonPrep:
+    """Infill and (optionally) predict one person's track (visible poses smoothed by ``pose_smooth_sigma``)."""
     dt = torch.float32
     vis = torch.as_tensor(p.vis, dtype=torch.bool)
-    pose = torch.as_tensor(np.nan_to_num(p.est_body_pose), dtype=dt)
+    pose = smooth_pose(torch.as_tensor(np.nan_to_num(p.est_body_pose), dtype=dt), vis, float(pose_smooth_sigma))
     betas = torch.as_tensor(p.est_betas, dtype=dt)
     samples = None
     if not bool(vis.any()):
@@ -249,11 +281,14 @@ def optimize_scene(
     seed: int = 0,
     progress: bool = True,
     camera_gaps: str = "interpolate",
+    pose_smooth_sigma: float = 0.0,
 ) -> tuple[ResultRecord, dict[str, Any]]:
     """Run one method on one scene; returns the result record and an info dict (losses, timings, notes).
 
     ``camera_gaps``: how the optimization's starting cameras fill frames where nobody is visible
     (``interpolate`` or ``copy``); without optimization the seed's Eq. 1 rule (copy) is used as is.
+    ``pose_smooth_sigma``: temporal smoothing (frames) of the estimated body pose before infilling
+    (:func:`smooth_pose`); 0 uses the estimates as they are.
     """
     t0 = time.perf_counter()
     F = int(scene.num_frames)
@@ -267,8 +302,8 @@ def optimize_scene(
             log.warning("%s: person %d is visible in %d frame(s) (< %d): left out", scene.name, i, nv, min_visible)
         else:
             keep.append(i)
-    preps = [prepare_person(i, scene.persons[i], body, spec, infiller, traj_pred, num_samples, seed + 100 * i)
-             for i in keep]
+    preps = [prepare_person(i, scene.persons[i], body, spec, infiller, traj_pred, num_samples, seed + 100 * i,
+                            pose_smooth_sigma=pose_smooth_sigma) for i in keep]
     t_nets = time.perf_counter() - t0
 
     nan = np.float32("nan")
@@ -349,8 +384,9 @@ def method_table(methods_cfg: Mapping[str, Any]) -> dict[str, MethodSpec]:
     return {name: MethodSpec.from_config(name, c) for name, c in methods_cfg.items()}
 
 
-def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, Any], str]:
-    """(stages, GlobalFitter keyword arguments, camera-gap rule) from an ``optim`` config.
+def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, Any], dict[str, Any]]:
+    """(stages, GlobalFitter keyword arguments, :func:`optimize_scene` keyword arguments) from an ``optim``
+    config (the scene arguments: ``camera_gaps``, ``pose_smooth_sigma``).
 
     ``ValueError`` names a bad stage key.
     """
@@ -363,4 +399,6 @@ def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, A
                   traj_depth_weight=float(c.get("traj_depth_weight", 1.0)),
                   traj_relative=bool(c.get("traj_relative", False)),
                   psi_step_scale=list(c["psi_step_scale"]))
-    return stages, kwargs, str(c.get("camera_gaps", "interpolate"))
+    scene_kwargs = dict(camera_gaps=str(c.get("camera_gaps", "interpolate")),
+                        pose_smooth_sigma=float(c.get("pose_smooth_sigma", 0.0)))
+    return stages, kwargs, scene_kwargs

@@ -225,13 +225,13 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             print(f"==> 3/4 reuse {result_path}")
         else:
             try:
-                opt_stages, fit_kwargs, camera_gaps = fit_settings(cfg.optim)
+                opt_stages, fit_kwargs, scene_kwargs = fit_settings(cfg.optim)
             except ValueError as e:
                 raise UserError(str(e)) from None
             spec = MethodSpec.from_config("glamr", cfg.methods.glamr)
             result, oinfo = optimize_scene(scene, body, spec, opt_stages, infiller, traj_pred, fit_kwargs,
                                            min_visible=int(cfg.min_visible_frames), seed=int(cfg.seed),
-                                           progress=bool(cfg.progress), camera_gaps=camera_gaps)
+                                           progress=bool(cfg.progress), **scene_kwargs)
             if len(oinfo["excluded"]) == len(scene.persons):
                 raise UserError(f"{video}: nobody is visible in {cfg.min_visible_frames} frames or more")
             result.meta["config"] = {"optim": optim_cfg, "method": _plain(cfg.methods.glamr)}
