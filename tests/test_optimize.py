@@ -210,3 +210,27 @@ def test_pose_smoothing_reduces_jitter_and_leaves_occluded_frames():
     flip[:, 0, 2] = torch.pi - 0.01 + 0.02 * (torch.arange(T) % 2)
     sm = smooth_pose(flip, torch.ones(T, dtype=torch.bool), 1.0)
     assert (sm.norm(dim=-1) > torch.pi - 0.05).all()
+
+
+def test_trajectory_prediction_runs_at_30_fps_whatever_the_video_rate(monkeypatch):
+    """A clip at 15 fps is predicted at 30 fps and brought back: the same walk covers the same ground."""
+    import glamr.models.traj_pred as TP
+    from glamr.geometry import aa_to_matrix, ego_to_global, global_to_ego
+    from glamr.optim.pipeline import predict_at_fps
+
+    def fake_predict(model, body_pose, betas=None, num_samples=1, *, mean=False, generator=None, seed=None):
+        T = body_pose.shape[0]  # 1 m/s straight ahead while turning 0.3 rad/s, at 30 fps per frame
+        t = torch.arange(T, dtype=torch.float64) / 30.0
+        heading = 0.3 * t
+        pos = torch.stack([torch.sin(heading) / 0.3, (1 - torch.cos(heading)) / 0.3, torch.full_like(t, 0.9)], -1)
+        R = aa_to_matrix(torch.stack([torch.zeros_like(t), torch.zeros_like(t), heading], -1))
+        return {"psi": global_to_ego(pos, R)[None].to(body_pose.dtype)}
+
+    monkeypatch.setattr(TP, "predict_trajectory", fake_predict)
+    pose = torch.zeros(61, 23, 3)
+    at30 = predict_at_fps(None, torch.zeros(121, 23, 3), torch.zeros(4), 30.0)
+    at15 = predict_at_fps(None, pose, torch.zeros(4), 15.0)
+    assert at15.shape == (61, 10)
+    p30, _ = ego_to_global(at30.double())
+    p15, _ = ego_to_global(at15.double())
+    torch.testing.assert_close(p15, p30[::2], atol=1e-4, rtol=0)  # 4 s of walking either way

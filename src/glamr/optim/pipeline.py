@@ -126,10 +126,40 @@ def smooth_pose(body_pose: torch.Tensor, vis: torch.Tensor, sigma: float) -> tor
     return out
 
 
+def predict_at_fps(traj_pred: Any, body_pose: torch.Tensor, betas: torch.Tensor, fps: float,
+                   generator: torch.Generator | None = None) -> torch.Tensor:
+    """Mean egocentric trajectory ``(T, 10)`` of ``body_pose`` ``(T, 23, 3)`` filmed at ``fps``.
+
+    The predictor works at the canonical 30 fps (its per-frame steps mean 1/30 s): other frame rates are
+    resampled to 30 fps (slerp), predicted, and the global trajectory is resampled back to the frame times.
+    """
+    from ..data.record import MotionSequence
+    from ..data.resample import CANONICAL_FPS, resample_sequence, resample_times, slerp_rotvec
+    from ..models.traj_pred import predict_trajectory
+
+    T = int(body_pose.shape[0])
+    kw = dict(betas=betas, num_samples=1, mean=True, generator=generator)
+    if T < 2 or abs(float(fps) - CANONICAL_FPS) < 0.01 * CANONICAL_FPS:
+        return predict_trajectory(traj_pred, body_pose, **kw)["psi"][0]
+    z = np.zeros((T, 3), np.float32)
+    seq = resample_sequence(MotionSequence(name="", source="", fps=float(fps), root_orient=z,
+                                           body_pose=body_pose.numpy(), trans=z, betas=betas.numpy()))
+    psi30 = predict_trajectory(traj_pred, torch.as_tensor(seq.body_pose, dtype=body_pose.dtype), **kw)["psi"][0]
+    trans30, R30 = ego_to_global(psi30.double())
+    i0, alpha = resample_times(psi30.shape[0], CANONICAL_FPS, float(fps))
+    keep = np.arange(T).clip(max=len(i0) - 1)  # the last frame(s) past the 30 fps samples: hold
+    i0, alpha = i0[keep], torch.as_tensor(alpha[keep])
+    i1 = np.minimum(i0 + 1, psi30.shape[0] - 1)
+    trans = trans30[i0] * (1 - alpha)[:, None] + trans30[i1] * alpha[:, None]
+    R = aa_to_matrix(slerp_rotvec(matrix_to_aa(R30[i0]), matrix_to_aa(R30[i1]), alpha))
+    return global_to_ego(trans, R).to(psi30.dtype)
+
+
 def prepare_person(i: int, p: PersonTrack, body: BodyModel, spec: MethodSpec, infiller: Any = None,
                    traj_pred: Any = None, num_samples: int = 0, seed: int = 0,
-                   pose_smooth_sigma: float = 0.0) -> PersonPrep:
-    """Infill and (optionally) predict one person's track (visible poses smoothed by ``pose_smooth_sigma``)."""
+                   pose_smooth_sigma: float = 0.0, fps: float = 30.0) -> PersonPrep:
+    """Infill and (optionally) predict one person's track (visible poses smoothed by ``pose_smooth_sigma``;
+    ``fps``: the track's frame rate, see :func:`predict_at_fps`)."""
     dt = torch.float32
     vis = torch.as_tensor(p.vis, dtype=torch.bool)
     pose = smooth_pose(torch.as_tensor(np.nan_to_num(p.est_body_pose), dtype=dt), vis, float(pose_smooth_sigma))
@@ -154,11 +184,8 @@ def prepare_person(i: int, p: PersonTrack, body: BodyModel, spec: MethodSpec, in
     c_pelvis = torch.as_tensor(np.nan_to_num(p.est_trans), dtype=dt) + j0
     psi_hat = None
     if spec.trajectory == "predictor" and bool(vis.any()):
-        from ..models.traj_pred import predict_trajectory
-
         g = torch.Generator().manual_seed(seed + 1)
-        out = predict_trajectory(traj_pred, full, betas=betas, num_samples=1, mean=True, generator=g)
-        psi_hat = out["psi"][0].to(dt).numpy()
+        psi_hat = predict_at_fps(traj_pred, full, betas, fps, g).to(dt).numpy()
     return PersonPrep(index=i, frames=np.asarray(p.frames), vis=np.asarray(p.vis, bool), body_pose=full.numpy(),
                       betas=betas.numpy(), c_R=c_R.numpy(), c_pelvis=c_pelvis.numpy(),
                       kp2d=np.asarray(p.kp2d, np.float32), j0=j0.numpy(), body_joints=body_joints.numpy(),
@@ -303,7 +330,7 @@ def optimize_scene(
         else:
             keep.append(i)
     preps = [prepare_person(i, scene.persons[i], body, spec, infiller, traj_pred, num_samples, seed + 100 * i,
-                            pose_smooth_sigma=pose_smooth_sigma) for i in keep]
+                            pose_smooth_sigma=pose_smooth_sigma, fps=float(scene.fps)) for i in keep]
     t_nets = time.perf_counter() - t0
 
     nan = np.float32("nan")
