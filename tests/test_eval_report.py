@@ -83,3 +83,28 @@ def test_result_validation_and_missing_results(setup):
         run(cfg)
     assert e.value.code == 2
     assert prepare_scenes(cfg.dataset, cfg.body, motion_fn=walk_fn).is_dir()
+
+
+def test_relative_translation_split_by_visibility(setup):
+    """``Rel. trans. (vis)`` counts only frames where both people are visible."""
+    import copy
+    import dataclasses
+
+    from glamr.eval.report import _value, evaluate_sequence, metric_set
+
+    _, scenes, _ = setup
+    sc = copy.deepcopy(scenes[0])
+    a = sc.persons[0]
+    b = dataclasses.replace(a, gt_joints=a.gt_joints + np.array([3.0, 0.0, 0.0], np.float32),
+                            gt_trans=a.gt_trans + np.array([3.0, 0.0, 0.0], np.float32), vis=a.vis.copy())
+    sc.persons = [a, b]
+    half = len(a.frames) // 2
+    b.vis[:half] = False  # b unseen on the first half
+    res = result_from_scene(sc)
+    res.joints[1, b.frames[:half]] += np.array([1.0, 0.0, 0.0], np.float32)  # and 1 m off there
+    m = metric_set(["relative"], None, 30.0, None)
+    evaluate_sequence(sc, res, m, None)
+    both = a.vis[half:].sum()
+    assert _value(m["Rel. trans. (vis)"]) == pytest.approx(0.0, abs=1e-5)
+    assert _value(m["Rel. trans."]) == pytest.approx(half / len(a.frames), abs=1e-3)
+    assert both > 0

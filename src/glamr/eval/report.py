@@ -36,7 +36,7 @@ METRIC_GROUPS = ("camera", "global", "wham", "relative", "camera_traj", "best_of
 _UNITS = {
     "MPJPE": "mm", "MPJPE (vis)": "mm", "MPJPE (occ)": "mm", "PA-MPJPE": "mm", "PA-MPJPE (vis)": "mm",
     "PA-MPJPE (occ)": "mm", "Accel": "mm/f²", "G-MPJPE": "mm", "G-PVE": "mm", "W-MPJPE100": "mm",
-    "WA-MPJPE100": "mm", "RTE": "%", "Jitter": "m/s³", "Foot sliding": "mm", "Rel. trans.": "m",
+    "WA-MPJPE100": "mm", "RTE": "%", "Jitter": "m/s³", "Foot sliding": "mm", "Rel. trans.": "m", "Rel. trans. (vis)": "m",
     "Rel. rot.": "deg", "Cam ATE": "m", "Cam rot.": "deg", "Best-of-N PA-MPJPE (occ)": "mm",
 }
 
@@ -69,6 +69,7 @@ def metric_set(groups, eval_cfg: Any = None, fps: float = 30.0, joints: tuple[in
     if "relative" in groups:
         out["Rel. trans."] = M.RelativeTranslationError()
         out["Rel. rot."] = M.RelativeRotationError()
+        out["Rel. trans. (vis)"] = M.RelativeTranslationError()  # frames where both people are visible
     if "camera_traj" in groups:
         out["Cam ATE"] = M.CameraATE()
         out["Cam rot."] = M.CameraRotationError()
@@ -106,7 +107,7 @@ def evaluate_sequence(scene: Any, result: Any, mset: dict[str, M.MeanMetric], bo
         pj, gj = _t(result.joints[i, f]), _t(p.gt_joints)
         pR, gR = aa_to_matrix(_t(result.root_orient[i, f])), aa_to_matrix(_t(p.gt_root_orient))
         vis = torch.as_tensor(p.vis)
-        people.append((f, pj, gj, pR, gR))
+        people.append((f, pj, gj, pR, gR, vis))
         if T_gt is not None and has("MPJPE"):
             pc, gc = _cam(T_pred[f], pj), _cam(T_gt[f], gj)
             for name in ("MPJPE", "MPJPE (vis)", "MPJPE (occ)", "PA-MPJPE", "PA-MPJPE (vis)", "PA-MPJPE (occ)"):
@@ -147,6 +148,10 @@ def evaluate_sequence(scene: Any, result: Any, mset: dict[str, M.MeanMetric], bo
                 gb = (people[b][2][ib, 0], people[b][4][ib])
                 mset["Rel. trans."].update(pa, pb, ga, gb)
                 mset["Rel. rot."].update(pa, pb, ga, gb)
+                both = people[a][5][ia] & people[b][5][ib]
+                if both.any():
+                    sel = lambda x: (x[0][both], x[1][both])  # noqa: E731
+                    mset["Rel. trans. (vis)"].update(sel(pa), sel(pb), sel(ga), sel(gb))
     if has("Cam ATE") and T_gt is not None:
         mset["Cam ATE"].update(T_pred, T_gt)
         mset["Cam rot."].update(T_pred, T_gt)
