@@ -114,3 +114,24 @@ def test_infill_and_predict(model):
     assert torch.equal(out["body_pose"][:, vis], pose[vis].expand(2, -1, -1, -1))
     det = infill_and_predict(inf, model, pose, vis, mean=True)
     assert det["psi"].shape == (1, 50, 10)
+
+
+def test_pose_noise_augmentation_only_in_training():
+    """``pose_noise_deg``: training batches see jittered joints, evaluation the batch's own."""
+    torch.manual_seed(0)
+    m = TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, pose_noise_deg=5.0)
+    trans, R = _traj()
+    B, T = trans.shape[:2]
+    pose = torch.randn(B, T, 23, 3) * 0.2
+    from glamr.geometry import matrix_to_aa
+
+    clean = m.body(pose).joints
+    batch = {"body_pose": pose, "root_orient": matrix_to_aa(R), "trans": trans, "joints_local": clean,
+             "pad_mask": torch.ones(B, T, dtype=torch.bool)}
+    m.eval()
+    assert torch.equal(m.batch_cond(batch)[0]["joints"], clean)
+    m.train()
+    noisy = m.batch_cond(batch)[0]["joints"]
+    d = (noisy - clean).norm(dim=-1)
+    assert 1e-4 < float(d.mean()) < 0.05  # a few degrees at the joints: millimetres to centimetres
+    assert torch.allclose(m.noisy_joints(pose, None, 0.0), clean, atol=1e-5)

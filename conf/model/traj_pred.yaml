@@ -24,5 +24,8 @@ optimizer:
 kl_weight: 1.0e-3
 num_samples: 5
 monitor: val/pos_err
+# training only: each training sequence gets per-frame, per-joint rotation noise of a std drawn in
+# [0, pose_noise_deg] degrees (estimator jitter), so the predictor does not read jitter as turning; 0: off
+pose_noise_deg: 5.0
 # columns of a multirun's summary table
 sweep_metrics: [test/pos_err, test/final_pos_err, test/heading_deg_err, test/straight_pos_err]

@@ -74,6 +74,7 @@ class TrajPredConfig:
     kl_weight: float = 1e-3
     num_samples: int = 5
     monitor: str = "val/pos_err"
+    pose_noise_deg: float = 0.0  # training only: per-frame joint-rotation noise up to this std (degrees)
     sweep_metrics: list[str] = field(default_factory=lambda: ["test/pos_err", "test/final_pos_err",
                                                               "test/heading_deg_err", "test/straight_pos_err"])
 

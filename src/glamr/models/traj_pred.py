@@ -13,10 +13,12 @@ Layers: :class:`TrajPredNet` (the CVAE), :class:`TrajPredModule` (LightningModul
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import roma
 import torch
 from torch import nn
 
@@ -174,7 +176,7 @@ class TrajPredModule(CVAEModule):
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 100,
                  default_window: int = 100, optimizer: dict | None = None, kl_weight: float = 1e-3,
                  num_samples: int = 5, monitor: str = "val/pos_err",
-                 sweep_metrics: list[str] | None = None) -> None:
+                 sweep_metrics: list[str] | None = None, pose_noise_deg: float = 0.0) -> None:
         super().__init__()
         body = _plain(body)
         net = _plain(net) or {}
@@ -193,8 +195,23 @@ class TrajPredModule(CVAEModule):
     def batch_cond(self, batch: dict[str, torch.Tensor]) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor]:
         trans, R = canonicalize(batch["trans"], aa_to_matrix(batch["root_orient"]))
         psi = global_to_ego(trans, R)
-        cond = make_cond(batch["joints_local"], self.body.rest_joints(batch.get("betas")), batch.get("pad_mask"))
+        joints = batch["joints_local"]
+        noise = float(self.hparams.get("pose_noise_deg", 0.0))
+        if self.training and noise > 0:
+            joints = self.noisy_joints(batch["body_pose"], batch.get("betas"), noise)
+        cond = make_cond(joints, self.body.rest_joints(batch.get("betas")), batch.get("pad_mask"))
         return cond, self.net.normalize(psi), trans, R
+
+    @torch.no_grad()
+    def noisy_joints(self, body_pose: torch.Tensor, betas: torch.Tensor | None, max_deg: float) -> torch.Tensor:
+        """Root-free joints ``(B, T, 24, 3)`` of ``body_pose`` under per-frame joint-rotation noise whose std
+        is drawn per sequence in ``[0, max_deg]`` degrees (the training-time stand-in for estimator jitter)."""
+        B = body_pose.shape[0]
+        std = torch.rand(B, 1, 1, 1, device=body_pose.device, dtype=body_pose.dtype) * math.radians(max_deg)
+        n = torch.randn_like(body_pose) * std
+        noisy = roma.rotmat_to_rotvec(roma.rotvec_to_rotmat(n) @ roma.rotvec_to_rotmat(body_pose))
+        b = None if betas is None else betas[:, None]
+        return self.body(noisy, betas=b).joints
 
     def _eval_step(self, batch: dict[str, torch.Tensor], batch_idx: int, stage: str, metrics: nn.ModuleDict) -> None:
         cond, target, gt_t, gt_R = self.batch_cond(batch)
