@@ -14,8 +14,8 @@ import torch
 
 from .record import MotionSequence
 
-__all__ = ["CANONICAL_FPS", "slerp_rotvec", "resample_times", "resample_sequence", "finite_segments",
-           "split_finite", "rotate_world", "torch_threads"]
+__all__ = ["CANONICAL_FPS", "slerp_rotvec", "resample_times", "resample_sequence", "true_runs",
+           "finite_segments", "split_finite", "rotate_world", "torch_threads"]
 
 CANONICAL_FPS = 30.0
 
@@ -61,16 +61,18 @@ def resample_sequence(seq: MotionSequence, fps_out: float = CANONICAL_FPS) -> Mo
                           trans=trans.astype(np.float32), betas=seq.betas, gender=seq.gender, meta=meta)
 
 
+def true_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Starts and stops (exclusive) of the maximal runs of True in a 1-D boolean ``mask``."""
+    edges = np.diff(np.concatenate([[0], np.asarray(mask).astype(np.int8), [0]]))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
 def finite_segments(*arrays: np.ndarray) -> list[tuple[int, int]]:
     """Maximal ``[start, stop)`` runs of frames where every array (leading dim T) is finite."""
     ok = np.ones(arrays[0].shape[0], dtype=bool)
     for a in arrays:
         ok &= np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1)
-    if ok.all():
-        return [(0, int(ok.shape[0]))] if ok.shape[0] else []
-    edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    return [(int(a), int(b)) for a, b in zip(starts, stops)]
+    return [(int(a), int(b)) for a, b in zip(*true_runs(ok))]
 
 
 def split_finite(seq: MotionSequence, min_frames: int = 2) -> list[MotionSequence]:

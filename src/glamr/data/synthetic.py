@@ -33,7 +33,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from ..body import BodyModel, SkeletonBodyModel
 from .record import MotionSequence
-from .resample import slerp_rotvec, torch_threads
+from .resample import slerp_rotvec, torch_threads, true_runs
 
 __all__ = ["generate_motion", "ACTIVITIES", "GRAVITY"]
 
@@ -140,8 +140,7 @@ def _foot_yaw(heading: np.ndarray, stance: np.ndarray) -> np.ndarray:
     """Yaw of one foot relative to the pelvis heading: held in the world while the foot is on the ground
     (planted at the heading of mid-stance), turned smoothly during the swing to its next planted yaw."""
     T = len(heading)
-    edges = np.diff(np.concatenate([[0], stance.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    starts, stops = true_runs(stance)
     if len(starts) == 0:
         return np.zeros(T)
     foot = np.full(T, np.nan)
@@ -371,8 +370,7 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
     # flight: interpolate the ground-contact height across, add the ballistic arc
     air = flight | (contact_w.sum(1) <= 1e-6)
     if air.any():
-        edges = np.diff(np.concatenate([[0], air.astype(np.int8), [0]]))
-        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        for a, b in zip(*true_runs(air)):
             za = z[a - 1] if a > 0 else z[b if b < T else a]
             zb = z[b] if b < T else za
             n = b - a + 1

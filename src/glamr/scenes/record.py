@@ -112,6 +112,12 @@ class PersonTrack:
     def has_gt(self) -> bool:
         return self.gt_joints is not None
 
+    def slice(self, start: int, stop: int) -> "PersonTrack":
+        """The track's frames ``[start, stop)`` (indices into the track, not scene frames); shapes kept."""
+        per_frame = {k for k, spec in _shape_spec(0).items() if spec[0] == 0}
+        return PersonTrack(**{k: v[start:stop] if k in per_frame and v is not None else v
+                              for k, v in vars(self).items()})
+
 
 @dataclass
 class SceneRecord:

@@ -277,15 +277,8 @@ def _tracks(placed, joints, views, K, cfg, body, rng, fps) -> list[PersonTrack]:
         ))
         if span == "visible" and v["vis"].any():  # what a tracker knows: first to last sighting
             seen = np.flatnonzero(v["vis"])
-            persons[-1] = _slice_track(persons[-1], int(seen[0]), int(seen[-1]) + 1)
+            persons[-1] = persons[-1].slice(int(seen[0]), int(seen[-1]) + 1)
     return persons
-
-
-def _slice_track(p: PersonTrack, a: int, b: int) -> PersonTrack:
-    """The track's frames ``[a, b)`` (indices into the track, not scene frames)."""
-    kw = {k: (v[a:b] if isinstance(v, np.ndarray) and k not in ("est_betas", "gt_betas") else v)
-          for k, v in vars(p).items()}
-    return PersonTrack(**kw)
 
 
 def generate_synthetic(cfg: Any, body: torch.nn.Module, motion_fn: MotionFn) -> list[SceneRecord]:
