@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 
 import pytest
+import roma
 import torch
 
 from glamr.geometry import aa_to_matrix, ego_to_global, global_to_ego, heading_angle, rot_z
@@ -135,3 +136,51 @@ def test_pose_noise_augmentation_only_in_training():
     d = (noisy - clean).norm(dim=-1)
     assert 1e-4 < float(d.mean()) < 0.05  # a few degrees at the joints: millimetres to centimetres
     assert torch.allclose(m.noisy_joints(pose, None, 0.0), clean, atol=1e-5)
+    arms = TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, arm_aug_prob=1.0)
+    arms.eval()
+    assert torch.equal(arms.batch_cond(batch)[0]["joints"], clean)
+    arms.train()
+    moved = (arms.batch_cond(batch)[0]["joints"] - clean).norm(dim=-1).amax((0, 1))  # (24,) per joint
+    assert float(moved[[1, 2, 4, 5, 7, 8, 10, 11]].max()) < 1e-5 and float(moved[20:].min()) > 1e-3  # legs / wrists, hands
+
+
+def test_randomize_arms_changes_only_the_arms():
+    """``arm_aug_prob``: the chosen sequences' arm swing shrinks about its mean and the posture turns by at
+    most ``arm_aug_deg``; legs, spine and head are untouched, as are the sequences not chosen."""
+    from glamr.body import JOINT_INDEX
+    from glamr.models.traj_pred import ARM_JOINTS, TORSO_JOINTS, randomize_arms
+
+    torch.manual_seed(0)
+    pose = torch.randn(6, 40, 23, 3) * 0.3
+    arm = [JOINT_INDEX[j] - 1 for j in ARM_JOINTS]
+    rest = [i for i in range(23) if i not in arm]
+    assert torch.equal(randomize_arms(pose, 0.0, 30.0), pose)
+    out = randomize_arms(pose, 1.0, 0.0)  # swing scaled only
+    assert torch.equal(out[:, :, rest], pose[:, :, rest])
+    mean = pose[:, :, arm].mean(1, keepdim=True)
+    assert bool(((out[:, :, arm] - mean).norm(dim=-1) <= (pose[:, :, arm] - mean).norm(dim=-1) + 1e-5).all())
+    assert not torch.allclose(out[:, :, arm], pose[:, :, arm])
+    # the same draws with and without the posture change: they differ by a fixed turn of at most 30 degrees
+    torch.manual_seed(1)
+    a = randomize_arms(pose, 1.0, 0.0)
+    torch.manual_seed(1)
+    b = randomize_arms(pose, 1.0, 30.0)
+    assert torch.equal(b[:, :, rest], pose[:, :, rest])
+    Ra, Rb = roma.rotvec_to_rotmat(a[:, :, arm]), roma.rotvec_to_rotmat(b[:, :, arm])
+    turn = Rb @ Ra.transpose(-1, -2)  # (B, T, A, 3, 3), constant over T
+    assert torch.allclose(turn, turn[:, :1].expand_as(turn), atol=1e-4)
+    ang = torch.rad2deg(roma.rotmat_geodesic_distance(Ra, Rb))
+    assert 5.0 < float(ang.max()) <= 30.0 + 1e-3
+    torch.manual_seed(2)
+    changed = (randomize_arms(pose, 0.5, 30.0) != pose).flatten(1).any(1)
+    assert 0 < int(changed.sum()) < 6
+    # torso_deg: spine, neck and head turned by a fixed rotation of at most that angle; legs still untouched
+    torso = [JOINT_INDEX[j] - 1 for j in TORSO_JOINTS]
+    legs = [i for i in rest if i not in torso]
+    c = randomize_arms(pose, 1.0, 30.0, torso_deg=10.0)
+    assert torch.equal(c[:, :, legs], pose[:, :, legs])
+    Rc, R0 = roma.rotvec_to_rotmat(c[:, :, torso]), roma.rotvec_to_rotmat(pose[:, :, torso])
+    turn = Rc @ R0.transpose(-1, -2)
+    assert torch.allclose(turn, turn[:, :1].expand_as(turn), atol=1e-4)
+    ang = torch.rad2deg(roma.rotmat_geodesic_distance(Rc, R0))
+    assert 1.0 < float(ang.max()) <= 10.0 + 1e-3

@@ -1,4 +1,5 @@
 """optimize.py end to end on tiny networks and tiny synthetic scenes; robustness of the fitter."""
+import math
 import subprocess
 import sys
 
@@ -210,6 +211,14 @@ def test_pose_smoothing_reduces_jitter_and_leaves_occluded_frames():
     flip[:, 0, 2] = torch.pi - 0.01 + 0.02 * (torch.arange(T) % 2)
     sm = smooth_pose(flip, torch.ones(T, dtype=torch.bool), 1.0)
     assert (sm.norm(dim=-1) > torch.pi - 0.05).all()
+    # ... also across gaps, whose frames hold zeros: the camera-frame root R~ is ~pi from the identity, and
+    # chaining quaternion signs through the gaps' identity rotations would average q with -q
+    every_other = torch.arange(T) % 2 == 0
+    away = torch.zeros(T, 1, 3, dtype=torch.float64)
+    away[:, 0, 2] = torch.where(torch.arange(T) % 4 == 0, torch.pi - 0.03, -(torch.pi - 0.03))  # 0.06 rad apart
+    away[~every_other] = 0.0
+    sm = smooth_pose(away, every_other, 2.0)
+    assert (sm[every_other].norm(dim=-1) > torch.pi - 0.1).all() and torch.equal(sm[~every_other], away[~every_other])
 
 
 def test_trajectory_prediction_runs_at_30_fps_whatever_the_video_rate(monkeypatch):
@@ -234,3 +243,37 @@ def test_trajectory_prediction_runs_at_30_fps_whatever_the_video_rate(monkeypatc
     p30, _ = ego_to_global(at30.double())
     p15, _ = ego_to_global(at15.double())
     torch.testing.assert_close(p15, p30[::2], atol=1e-4, rtol=0)  # 4 s of walking either way
+
+
+def test_observed_root_follows_the_camera_on_visible_frames_and_fades_in_gaps():
+    import roma
+
+    from glamr.optim.pipeline import observed_root
+
+    g = torch.Generator().manual_seed(3)
+    T = 40
+    root_R = roma.rotvec_to_rotmat(0.3 * torch.randn(T, 3, generator=g, dtype=torch.float64))
+    T_c2w = torch.eye(4, dtype=torch.float64).repeat(T, 1, 1)
+    T_c2w[:, :3, :3] = roma.rotvec_to_rotmat(0.2 * torch.randn(T, 3, generator=g, dtype=torch.float64))
+    c_R = roma.rotvec_to_rotmat(0.5 * torch.randn(T, 3, generator=g, dtype=torch.float64))
+    vis = torch.ones(T, dtype=torch.bool)
+    vis[20:] = False
+    out = observed_root(root_R, T_c2w, c_R, vis, fade_frames=5.0)
+    assert torch.allclose(out[:20], T_c2w[:20, :3, :3] @ c_R[:20], atol=1e-9)
+    # past the last visible frame the last correction fades: exp(-d / 5) of its angle
+    last = roma.rotmat_geodesic_distance(T_c2w[19, :3, :3] @ c_R[19], root_R[19])
+    for d in (1, 5, 15):
+        ang = roma.rotmat_geodesic_distance(out[19 + d], root_R[19 + d])
+        assert torch.isclose(ang, last * math.exp(-d / 5.0), atol=1e-6)
+    assert torch.equal(observed_root(root_R, T_c2w, c_R, torch.zeros(T, dtype=torch.bool)), root_R)
+    # sigma smooths the correction: a constant one passes unchanged, frame-to-frame noise in it shrinks
+    fix = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, 0.4], dtype=torch.float64))
+    c_const = T_c2w[:, :3, :3].transpose(-1, -2) @ fix @ root_R
+    out = observed_root(root_R, T_c2w, c_const, vis, sigma=3.0)
+    assert torch.allclose(out[:20], fix @ root_R[:20], atol=1e-6)
+    jitter = roma.rotvec_to_rotmat(0.05 * torch.randn(T, 3, generator=g, dtype=torch.float64))
+    noisy = c_const @ jitter
+    raw = observed_root(root_R, T_c2w, noisy, vis)
+    smooth = observed_root(root_R, T_c2w, noisy, vis, sigma=3.0)
+    err = lambda R: roma.rotmat_geodesic_distance(R[:20], fix @ root_R[:20]).mean()  # noqa: E731
+    assert err(smooth) < 0.6 * err(raw)

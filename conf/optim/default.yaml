@@ -24,6 +24,16 @@ camera_gaps: interpolate
 # Gaussian smoothing (frames) of the estimated body pose over visible frames before infilling and trajectory
 # prediction: per-frame estimator jitter otherwise reads as heading change to the trajectory predictor
 pose_smooth_sigma: 1.0
+# the same for the estimated camera-frame root orientation R~ (Eq. 1's cameras and L_traj's rotation)
+root_smooth_sigma: 2.0
+# optional, off by default: after the optimization, visible frames take their world root orientation from the
+# optimized camera and the (smoothed) R~ -- the trajectory's own orientation is held to the predictor by
+# w_psi's eta weight and misses the per-frame pelvis orientation the estimator sees. It places people seen
+# together better (Rel. trans. (vis) 0.52 -> 0.41 m on the 10-scene split) but the body then faces away from
+# its direction of travel by a few degrees, and G-MPJPE gets worse (770 -> 817 mm); see docs/ARCHITECTURE.md.
+# The correction fades over observed_root_fade frames into the gaps, smoothed over observed_root_sigma frames.
+observed_root_fade: null
+observed_root_sigma: 0.0
 stages:
   # a short first stage at a higher rate, then the paper's 500 iterations at lr 1e-3
   - name: warmup

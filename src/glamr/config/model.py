@@ -75,6 +75,9 @@ class TrajPredConfig:
     num_samples: int = 5
     monitor: str = "val/pos_err"
     pose_noise_deg: float = 0.0  # training only: per-frame joint-rotation noise up to this std (degrees)
+    arm_aug_prob: float = 0.0  # training only: fraction of sequences whose arms are decoupled (randomize_arms)
+    arm_aug_deg: float = 30.0  # ... with a fixed posture change of up to this angle per arm joint
+    torso_aug_deg: float = 0.0  # ... and of up to this angle per spine, neck and head joint
     sweep_metrics: list[str] = field(default_factory=lambda: ["test/pos_err", "test/final_pos_err",
                                                               "test/heading_deg_err", "test/straight_pos_err"])
 

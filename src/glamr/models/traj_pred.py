@@ -22,7 +22,7 @@ import roma
 import torch
 from torch import nn
 
-from ..body import build_body_model
+from ..body import JOINT_INDEX, build_body_model
 from ..config import to_plain as _plain
 from ..geometry import (
     PSI_DIM,
@@ -40,7 +40,7 @@ from .module import CVAEModule
 from .metrics import WeightedMean, root_errors
 
 __all__ = ["TrajPredNet", "TrajPredModule", "predict_trajectory", "evaluate_sequences", "canonicalize",
-           "psi_to_global"]
+           "psi_to_global", "jitter_pose", "randomize_arms", "ARM_JOINTS", "TORSO_JOINTS"]
 
 NUM_JOINTS = 24
 # Representation constants of psi at 30 fps: offset and scale that bring every channel to ~unit range.
@@ -170,13 +170,62 @@ def make_cond(joints_local: torch.Tensor, rest: torch.Tensor | None = None, pad:
     return cond
 
 
+ARM_JOINTS = ("left_collar", "right_collar", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
+              "left_wrist", "right_wrist", "left_hand", "right_hand")
+TORSO_JOINTS = ("spine1", "spine2", "spine3", "neck", "head")
+
+
+def jitter_pose(body_pose: torch.Tensor, max_deg: float) -> torch.Tensor:
+    """``body_pose`` ``(B, T, J, 3)`` under per-frame joint-rotation noise whose std is drawn per sequence in
+    ``[0, max_deg]`` degrees (the training-time stand-in for estimator jitter)."""
+    B = body_pose.shape[0]
+    std = torch.rand(B, 1, 1, 1, device=body_pose.device, dtype=body_pose.dtype) * math.radians(max_deg)
+    n = torch.randn_like(body_pose) * std
+    return roma.rotmat_to_rotvec(roma.rotvec_to_rotmat(n) @ roma.rotvec_to_rotmat(body_pose))
+
+
+def randomize_arms(body_pose: torch.Tensor, prob: float, max_deg: float, torso_deg: float = 0.0) -> torch.Tensor:
+    """Upper body decoupled from the trajectory, for a fraction ``prob`` of the sequences of ``(B, T, 23, 3)``.
+
+    In a chosen sequence each arm joint's swing about its sequence mean is scaled by one factor in [0, 1]
+    (arms held still -- carrying a bag, hands in pockets -- or swinging less) and the joint turned by a fixed
+    rotation of up to ``max_deg`` degrees about a random axis (another arm posture); the spine, neck and head
+    joints are turned by a fixed rotation of up to ``torso_deg`` (a twisted or bent posture, or an estimator's
+    constant bias there). Speed and turning are in the legs and pelvis; without this the predictor also reads
+    them off the synthetic arm swing and upper-body posture, which real people (and estimates of them) often
+    do not show.
+    """
+    sel = torch.rand(body_pose.shape[0], device=body_pose.device) < prob
+    if not bool(sel.any()):
+        return body_pose
+    names = ARM_JOINTS + (TORSO_JOINTS if torso_deg > 0 else ())
+    idx = torch.tensor([JOINT_INDEX[j] - 1 for j in names], device=body_pose.device)
+    rv = body_pose[sel][:, :, idx]  # (b, T, A, 3)
+    b, A = rv.shape[0], rv.shape[2]
+    na = len(ARM_JOINTS)
+    mean = rv.mean(1, keepdim=True)
+    scale = torch.ones(b, 1, A, 1, device=rv.device, dtype=rv.dtype)
+    scale[:, :, :na] = torch.rand(b, 1, 1, 1, device=rv.device, dtype=rv.dtype)
+    axis = torch.nn.functional.normalize(torch.randn(b, 1, A, 3, device=rv.device, dtype=rv.dtype), dim=-1)
+    limit = torch.full((A, 1), math.radians(max_deg), device=rv.device, dtype=rv.dtype)
+    limit[na:] = math.radians(torso_deg)
+    angle = torch.rand(b, 1, A, 1, device=rv.device, dtype=rv.dtype) * limit
+    R = roma.rotvec_to_rotmat(axis * angle) @ roma.rotvec_to_rotmat(mean + scale * (rv - mean))
+    part = body_pose[sel].clone()
+    part[:, :, idx] = roma.rotmat_to_rotvec(R)
+    out = body_pose.clone()
+    out[sel] = part
+    return out
+
+
 class TrajPredModule(CVAEModule):
     """LightningModule of the trajectory predictor; ``load_from_checkpoint(path)`` needs no arguments."""
 
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 100,
                  default_window: int = 100, optimizer: dict | None = None, kl_weight: float = 1e-3,
                  num_samples: int = 5, monitor: str = "val/pos_err",
-                 sweep_metrics: list[str] | None = None, pose_noise_deg: float = 0.0) -> None:
+                 sweep_metrics: list[str] | None = None, pose_noise_deg: float = 0.0,
+                 arm_aug_prob: float = 0.0, arm_aug_deg: float = 30.0, torso_aug_deg: float = 0.0) -> None:
         super().__init__()
         body = _plain(body)
         net = _plain(net) or {}
@@ -196,22 +245,26 @@ class TrajPredModule(CVAEModule):
         trans, R = canonicalize(batch["trans"], aa_to_matrix(batch["root_orient"]))
         psi = global_to_ego(trans, R)
         joints = batch["joints_local"]
-        noise = float(self.hparams.get("pose_noise_deg", 0.0))
-        if self.training and noise > 0:
-            joints = self.noisy_joints(batch["body_pose"], batch.get("betas"), noise)
+        if self.training:
+            pose = batch["body_pose"]
+            p_arm, noise = float(self.hparams.get("arm_aug_prob", 0.0)), float(self.hparams.get("pose_noise_deg", 0.0))
+            if p_arm > 0:
+                pose = randomize_arms(pose, p_arm, float(self.hparams.get("arm_aug_deg", 30.0)),
+                                      float(self.hparams.get("torso_aug_deg", 0.0)))
+            if noise > 0:
+                pose = jitter_pose(pose, noise)
+            if p_arm > 0 or noise > 0:
+                b = batch.get("betas")
+                with torch.no_grad():
+                    joints = self.body(pose, betas=None if b is None else b[:, None]).joints
         cond = make_cond(joints, self.body.rest_joints(batch.get("betas")), batch.get("pad_mask"))
         return cond, self.net.normalize(psi), trans, R
 
     @torch.no_grad()
     def noisy_joints(self, body_pose: torch.Tensor, betas: torch.Tensor | None, max_deg: float) -> torch.Tensor:
-        """Root-free joints ``(B, T, 24, 3)`` of ``body_pose`` under per-frame joint-rotation noise whose std
-        is drawn per sequence in ``[0, max_deg]`` degrees (the training-time stand-in for estimator jitter)."""
-        B = body_pose.shape[0]
-        std = torch.rand(B, 1, 1, 1, device=body_pose.device, dtype=body_pose.dtype) * math.radians(max_deg)
-        n = torch.randn_like(body_pose) * std
-        noisy = roma.rotmat_to_rotvec(roma.rotvec_to_rotmat(n) @ roma.rotvec_to_rotmat(body_pose))
+        """Root-free joints ``(B, T, 24, 3)`` of ``body_pose`` under :func:`jitter_pose`."""
         b = None if betas is None else betas[:, None]
-        return self.body(noisy, betas=b).joints
+        return self.body(jitter_pose(body_pose, max_deg), betas=b).joints
 
     def _eval_step(self, batch: dict[str, torch.Tensor], batch_idx: int, stage: str, metrics: nn.ModuleDict) -> None:
         cond, target, gt_t, gt_R = self.batch_cond(batch)

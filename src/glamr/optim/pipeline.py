@@ -28,6 +28,7 @@ from ..geometry import (
     aa_to_matrix,
     ego_to_global,
     global_to_ego,
+    invert,
     make_transform,
     matrix_to_aa,
 )
@@ -107,8 +108,11 @@ def smooth_pose(body_pose: torch.Tensor, vis: torch.Tensor, sigma: float) -> tor
     if sigma <= 0 or body_pose.shape[0] < 2 or not bool(vis.any()):
         return body_pose
     q = roma.rotvec_to_unitquat(body_pose.double())  # (T, J, 4)
-    sign = torch.where((q[1:] * q[:-1]).sum(-1) < 0, -1.0, 1.0).to(q.dtype)
-    q = q * torch.cat([torch.ones_like(sign[:1]), torch.cumprod(sign, 0)])[..., None]
+    iv = torch.nonzero(vis).squeeze(-1)  # signs chained over the visible frames (gaps hold no rotation)
+    qv = q[iv]
+    sign = torch.where((qv[1:] * qv[:-1]).sum(-1) < 0, -1.0, 1.0).to(q.dtype)
+    q = q.clone()
+    q[iv] = qv * torch.cat([torch.ones_like(sign[:1]), torch.cumprod(sign, 0)])[..., None]
     r = int(math.ceil(3 * sigma))
     k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=q.dtype) / sigma) ** 2)
     w = vis.to(q.dtype)
@@ -155,11 +159,40 @@ def predict_at_fps(traj_pred: Any, body_pose: torch.Tensor, betas: torch.Tensor,
     return global_to_ego(trans, R).to(psi30.dtype)
 
 
+def observed_root(root_R: torch.Tensor, T_c2w: torch.Tensor, c_R: torch.Tensor, vis: torch.Tensor,
+                  fade_frames: float = 15.0, sigma: float = 0.0) -> torch.Tensor:
+    """World root orientations ``(T, 3, 3)`` that agree with what the camera saw.
+
+    On visible frames the trajectory's ``root_R`` is turned by the correction that makes it the camera's
+    orientation applied to the estimator's camera-frame root (``T_c2w @ c_R``), the correction smoothed over
+    the visible frames by a Gaussian of ``sigma`` frames (0: exactly ``T_c2w @ c_R``; smoothing keeps the
+    estimator's frame-to-frame noise out); elsewhere by the correction of the nearest visible frame, faded
+    towards none with ``exp(-distance / fade_frames)`` (no jump where a person disappears). The trajectory's orientation comes through the predicted egocentric rotation, which the
+    regulariser holds tightly to the predictor and so cannot follow the per-frame pelvis orientation that
+    the estimator measures.
+    """
+    vis = vis.bool()
+    if not bool(vis.any()):
+        return root_R
+    seen = T_c2w[:, :3, :3] @ c_R
+    delta = roma.rotmat_to_rotvec(seen @ root_R.transpose(-1, -2))  # (T, 3) correction where visible
+    if sigma > 0:
+        delta = smooth_pose(delta[:, None], vis, float(sigma))[:, 0]
+    T = root_R.shape[0]
+    iv = torch.nonzero(vis).squeeze(-1)
+    t = torch.arange(T, device=iv.device)
+    nearest = iv[(t[:, None] - iv[None]).abs().argmin(-1)]
+    w = torch.exp(-(t - nearest).abs().to(root_R.dtype) / max(float(fade_frames), 1e-6))
+    corr = roma.rotvec_to_rotmat(delta[nearest] * w[:, None])
+    return corr @ root_R
+
+
 def prepare_person(i: int, p: PersonTrack, body: BodyModel, spec: MethodSpec, infiller: Any = None,
                    traj_pred: Any = None, num_samples: int = 0, seed: int = 0,
-                   pose_smooth_sigma: float = 0.0, fps: float = 30.0) -> PersonPrep:
-    """Infill and (optionally) predict one person's track (visible poses smoothed by ``pose_smooth_sigma``;
-    ``fps``: the track's frame rate, see :func:`predict_at_fps`)."""
+                   pose_smooth_sigma: float = 0.0, fps: float = 30.0, root_smooth_sigma: float = 0.0) -> PersonPrep:
+    """Infill and (optionally) predict one person's track (visible poses smoothed by ``pose_smooth_sigma``,
+    the camera-frame root orientation R~ by ``root_smooth_sigma``; ``fps``: the track's frame rate, see
+    :func:`predict_at_fps`)."""
     dt = torch.float32
     vis = torch.as_tensor(p.vis, dtype=torch.bool)
     pose = smooth_pose(torch.as_tensor(np.nan_to_num(p.est_body_pose), dtype=dt), vis, float(pose_smooth_sigma))
@@ -180,7 +213,8 @@ def prepare_person(i: int, p: PersonTrack, body: BodyModel, spec: MethodSpec, in
         rest = body.rest_joints(betas[None])[0] if betas.numel() else body.rest_joints(None)
         j0 = rest[0].to(dt)
         body_joints = body(full, betas=betas if betas.numel() else None).joints - j0
-    c_R = aa_to_matrix(torch.as_tensor(np.nan_to_num(p.est_root_orient), dtype=dt))
+    c_R = aa_to_matrix(smooth_pose(torch.as_tensor(np.nan_to_num(p.est_root_orient), dtype=dt)[:, None], vis,
+                                   float(root_smooth_sigma))[:, 0])
     c_pelvis = torch.as_tensor(np.nan_to_num(p.est_trans), dtype=dt) + j0
     psi_hat = None
     if spec.trajectory == "predictor" and bool(vis.any()):
@@ -309,13 +343,20 @@ def optimize_scene(
     progress: bool = True,
     camera_gaps: str = "interpolate",
     pose_smooth_sigma: float = 0.0,
+    root_smooth_sigma: float = 0.0,
+    observed_root_fade: float | None = None,
+    observed_root_sigma: float = 0.0,
 ) -> tuple[ResultRecord, dict[str, Any]]:
     """Run one method on one scene; returns the result record and an info dict (losses, timings, notes).
 
     ``camera_gaps``: how the optimization's starting cameras fill frames where nobody is visible
     (``interpolate`` or ``copy``); without optimization the seed's Eq. 1 rule (copy) is used as is.
     ``pose_smooth_sigma``: temporal smoothing (frames) of the estimated body pose before infilling
-    (:func:`smooth_pose`); 0 uses the estimates as they are.
+    (:func:`smooth_pose`); 0 uses the estimates as they are. ``root_smooth_sigma``: the same for the
+    estimated camera-frame root orientation R~ (used by Eq. 1 and Ltraj). ``observed_root_fade``: after the
+    optimization, visible frames take their world root orientation from the camera and R~
+    (:func:`observed_root`, fading over this many frames into the gaps, the correction smoothed over
+    ``observed_root_sigma`` frames); None keeps the trajectory's.
     """
     t0 = time.perf_counter()
     F = int(scene.num_frames)
@@ -330,7 +371,8 @@ def optimize_scene(
         else:
             keep.append(i)
     preps = [prepare_person(i, scene.persons[i], body, spec, infiller, traj_pred, num_samples, seed + 100 * i,
-                            pose_smooth_sigma=pose_smooth_sigma, fps=float(scene.fps)) for i in keep]
+                            pose_smooth_sigma=pose_smooth_sigma, fps=float(scene.fps),
+                            root_smooth_sigma=root_smooth_sigma) for i in keep]
     t_nets = time.perf_counter() - t0
 
     nan = np.float32("nan")
@@ -373,6 +415,16 @@ def optimize_scene(
         info["losses"] = res.losses
         info["stopped"] = res.stopped
         T_w2c = res.T_w2c
+        if spec.optimize and observed_root_fade is not None:
+            T_c2w_fit = invert(T_w2c)
+            with torch.no_grad():
+                for k, pp in enumerate(preps):
+                    f = torch.as_tensor(pp.frames)
+                    R = observed_root(res.root_R[k, f], T_c2w_fit[f], pad["c_R"][k, f], pad["vis"][k, f],
+                                      float(observed_root_fade), float(observed_root_sigma))
+                    pelvis = res.joints[k, f, 0]
+                    res.joints[k, f] = torch.einsum("fij,fkj->fki", R, pad["body_joints"][k, f]) + pelvis[:, None]
+                    res.root_R[k, f] = R
         for k, pp in enumerate(preps):
             i, f = pp.index, pp.frames
             out_joints[i, f] = res.joints[k, f].numpy()
@@ -413,7 +465,8 @@ def method_table(methods_cfg: Mapping[str, Any]) -> dict[str, MethodSpec]:
 
 def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, Any], dict[str, Any]]:
     """(stages, GlobalFitter keyword arguments, :func:`optimize_scene` keyword arguments) from an ``optim``
-    config (the scene arguments: ``camera_gaps``, ``pose_smooth_sigma``).
+    config (the scene arguments: ``camera_gaps``, ``pose_smooth_sigma``, ``root_smooth_sigma``,
+    ``observed_root_fade``, ``observed_root_sigma``).
 
     ``ValueError`` names a bad stage key.
     """
@@ -427,5 +480,9 @@ def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, A
                   traj_relative=bool(c.get("traj_relative", False)),
                   psi_step_scale=list(c["psi_step_scale"]))
     scene_kwargs = dict(camera_gaps=str(c.get("camera_gaps", "interpolate")),
-                        pose_smooth_sigma=float(c.get("pose_smooth_sigma", 0.0)))
+                        pose_smooth_sigma=float(c.get("pose_smooth_sigma", 0.0)),
+                        root_smooth_sigma=float(c.get("root_smooth_sigma", 0.0)),
+                        observed_root_fade=None if c.get("observed_root_fade") is None
+                        else float(c["observed_root_fade"]),
+                        observed_root_sigma=float(c.get("observed_root_sigma", 0.0)))
     return stages, kwargs, scene_kwargs
