@@ -12,7 +12,7 @@ from glamr.models.baselines import standing_still, walk_straight
 from glamr.models.infiller import InfillerModule
 from glamr.models.metrics import root_errors
 from glamr.models.pipeline import infill_and_predict
-from glamr.models.traj_pred import TrajPredModule, canonicalize, predict_trajectory, psi_to_global
+from glamr.models.traj_pred import TrajPredModule, canonicalize, jitter_pose, predict_trajectory, psi_to_global
 
 torch.set_num_threads(1)
 
@@ -135,7 +135,7 @@ def test_pose_noise_augmentation_only_in_training():
     noisy = m.batch_cond(batch)[0]["joints"]
     d = (noisy - clean).norm(dim=-1)
     assert 1e-4 < float(d.mean()) < 0.05  # a few degrees at the joints: millimetres to centimetres
-    assert torch.allclose(m.noisy_joints(pose, None, 0.0), clean, atol=1e-5)
+    assert torch.allclose(m.body(jitter_pose(pose, 0.0)).joints, clean, atol=1e-5)  # zero noise: the clean joints
     arms = TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, arm_aug_prob=1.0)
     arms.eval()
     assert torch.equal(arms.batch_cond(batch)[0]["joints"], clean)

@@ -255,16 +255,10 @@ class TrajPredModule(CVAEModule):
                 pose = jitter_pose(pose, noise)
             if p_arm > 0 or noise > 0:
                 b = batch.get("betas")
-                with torch.no_grad():
+                with torch.no_grad():  # root-free joints (B, T, 24, 3) of the augmented pose
                     joints = self.body(pose, betas=None if b is None else b[:, None]).joints
         cond = make_cond(joints, self.body.rest_joints(batch.get("betas")), batch.get("pad_mask"))
         return cond, self.net.normalize(psi), trans, R
-
-    @torch.no_grad()
-    def noisy_joints(self, body_pose: torch.Tensor, betas: torch.Tensor | None, max_deg: float) -> torch.Tensor:
-        """Root-free joints ``(B, T, 24, 3)`` of ``body_pose`` under :func:`jitter_pose`."""
-        b = None if betas is None else betas[:, None]
-        return self.body(jitter_pose(body_pose, max_deg), betas=b).joints
 
     def _eval_step(self, batch: dict[str, torch.Tensor], batch_idx: int, stage: str, metrics: nn.ModuleDict) -> None:
         cond, target, gt_t, gt_R = self.batch_cond(batch)
