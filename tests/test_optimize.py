@@ -277,3 +277,15 @@ def test_observed_root_follows_the_camera_on_visible_frames_and_fades_in_gaps():
     smooth = observed_root(root_R, T_c2w, noisy, vis, sigma=3.0)
     err = lambda R: roma.rotmat_geodesic_distance(R[:20], fix @ root_R[:20]).mean()  # noqa: E731
     assert err(smooth) < 0.6 * err(raw)
+
+
+@pytest.mark.parametrize("override,key", [("optim.observed_root_fade=-3", "optim.observed_root_fade"),
+                                          ("optim.root_smooth_sigma=-1", "optim.root_smooth_sigma")])
+def test_bad_smoothing_settings_are_one_line(override, key):
+    from glamr.optim.pipeline import fit_settings
+
+    cfg = compose("optimize", [override])
+    with pytest.raises(ValueError, match=key):
+        fit_settings(cfg.optim)
+    stages, _, scene_kwargs = fit_settings(compose("optimize", []).optim)
+    assert scene_kwargs["root_smooth_sigma"] == 2.0 and scene_kwargs["observed_root_fade"] is None and stages

@@ -479,6 +479,11 @@ def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, A
                   traj_depth_weight=float(c.get("traj_depth_weight", 1.0)),
                   traj_relative=bool(c.get("traj_relative", False)),
                   psi_step_scale=list(c["psi_step_scale"]))
+    for key in ("pose_smooth_sigma", "root_smooth_sigma", "observed_root_sigma"):
+        if float(c.get(key) or 0.0) < 0:
+            raise ValueError(f"optim.{key}={c[key]}: a smoothing width in frames must be >= 0 (0: off)")
+    if c.get("observed_root_fade") is not None and float(c["observed_root_fade"]) <= 0:
+        raise ValueError(f"optim.observed_root_fade={c['observed_root_fade']}: must be > 0 frames, or null (off)")
     scene_kwargs = dict(camera_gaps=str(c.get("camera_gaps", "interpolate")),
                         pose_smooth_sigma=float(c.get("pose_smooth_sigma", 0.0)),
                         root_smooth_sigma=float(c.get("root_smooth_sigma", 0.0)),
