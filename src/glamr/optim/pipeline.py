@@ -101,8 +101,8 @@ def interpolate_track(x: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
 def smooth_pose(body_pose: torch.Tensor, vis: torch.Tensor, sigma: float) -> torch.Tensor:
     """Gaussian temporal smoothing (``sigma`` frames) of joint rotations ``(T, J, 3)`` over visible frames.
 
-    Quaternions are sign-aligned frame to frame, averaged with a visibility-weighted Gaussian window (so
-    invisible frames neither contribute nor change) and renormalised. Frame-wise estimator jitter otherwise
+    Quaternions are sign-aligned from one visible frame to the next, averaged with a visibility-weighted
+    Gaussian window (so invisible frames neither contribute nor change) and renormalised. Frame-wise estimator jitter otherwise
     reaches the trajectory predictor, which reads heading change from small joint motions (feet, hips).
     """
     if sigma <= 0 or body_pose.shape[0] < 2 or not bool(vis.any()):
@@ -167,9 +167,9 @@ def observed_root(root_R: torch.Tensor, T_c2w: torch.Tensor, c_R: torch.Tensor, 
     orientation applied to the estimator's camera-frame root (``T_c2w @ c_R``), the correction smoothed over
     the visible frames by a Gaussian of ``sigma`` frames (0: exactly ``T_c2w @ c_R``; smoothing keeps the
     estimator's frame-to-frame noise out); elsewhere by the correction of the nearest visible frame, faded
-    towards none with ``exp(-distance / fade_frames)`` (no jump where a person disappears). The trajectory's orientation comes through the predicted egocentric rotation, which the
-    regulariser holds tightly to the predictor and so cannot follow the per-frame pelvis orientation that
-    the estimator measures.
+    towards none with ``exp(-distance / fade_frames)`` (no jump where a person disappears). The trajectory's
+    orientation comes through the predicted egocentric rotation, which the regulariser holds tightly to the
+    predictor and so cannot follow the per-frame pelvis orientation that the estimator measures.
     """
     vis = vis.bool()
     if not bool(vis.any()):
