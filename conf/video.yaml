@@ -18,6 +18,10 @@ out_dir: ${paths.log_dir}/video/${video_stem}
 # intrinsics from the image size: field of view along the longer side, or a focal length in pixels
 fov_deg: 60.0
 focal: null
+# frame rate the clip was filmed at, when it differs from the rate it plays at (slow motion: a 60-fps clip
+# conformed to 24 fps plays 2.5x slower, so people walk 2.5x slower). null: the stream's rate. The people's and
+# the camera's motion is recovered in capture time; the overlay video keeps the stream's rate.
+capture_fps: null
 # trained networks; missing ones are trained first (CPU minutes) unless train_missing=false
 infiller_ckpt: ${paths.root_dir}/checkpoints/infiller.ckpt
 traj_pred_ckpt: ${paths.root_dir}/checkpoints/traj_pred.ckpt

@@ -78,6 +78,16 @@ def test_two_people_tracked_fitted_optimized_and_exported(tmp_path, tiny_ckpts, 
                                                      "export.overlay=false"))
     assert "track" not in changed["seconds"] and {"pose", "optimize"} <= set(changed["seconds"])
 
+    # slow-motion footage: capture_fps sets the time base of the motion (stage 2 on), the overlay keeps the
+    # stream's rate
+    slow = run_video(two_person_video, _overrides(tmp_path, tiny_ckpts, "pose.iters=20", "capture_fps=59.94",
+                                                  "export.world_view=false", "export.viser=false"))
+    assert "track" not in slow["seconds"] and {"pose", "optimize"} <= set(slow["seconds"])
+    assert slow["capture_fps"] == pytest.approx(59.94) and slow["fps"] == pytest.approx(23.976, rel=1e-3)
+    assert load_scene(out / "scene.npz").fps == pytest.approx(59.94)
+    assert probe_video(out / "overlay.mp4").fps == pytest.approx(23.976, rel=1e-3)
+    assert parse_bvh(out / "bvh/person0.bvh").fps == pytest.approx(59.94, rel=1e-4)
+
     # bring your own estimates: the scene record of any estimator skips stages 1-2
     own = run_video(two_person_video, _overrides(tmp_path, tiny_ckpts, f"scene={out / 'scene.npz'}",
                                                  f"out_dir={tmp_path / 'own'}", "export.world_view_video=false",
@@ -135,3 +145,6 @@ def test_bad_setting_is_one_line(tmp_path, capsys, tiny_ckpts, shared_data):
     code, err = _run_demo(capsys, [f"video={shared_data / CLIP}", "redo=everything",
                                    *_overrides(tmp_path, tiny_ckpts)])
     assert code == 2 and len(err) == 1 and "redo=everything" in err[0]
+    code, err = _run_demo(capsys, [f"video={shared_data / CLIP}", "capture_fps=0",
+                                   *_overrides(tmp_path, tiny_ckpts)])
+    assert code == 2 and len(err) == 1 and "capture_fps=0" in err[0] and "positive frame rate" in err[0]

@@ -212,3 +212,17 @@ def test_video_writer_and_reader_round_trip(tmp_path):
         with VideoWriter(tmp_path / "b.mp4", 10):
             pass
     assert not (tmp_path / "b.mp4").exists() and not list(tmp_path.glob(".b.mp4*"))
+
+
+def test_forward_distance_is_signed_by_the_facing():
+    from scipy.spatial.transform import Rotation
+
+    from glamr.video.export import _forward_distance
+
+    # body axes in the z-up world: left = +y, up = +z, forward (body z) = +x
+    R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    ro = np.tile(Rotation.from_matrix(R).as_rotvec(), (11, 1))
+    xy = np.stack([np.linspace(0.0, 2.0, 11), np.zeros(11)], -1)
+    assert _forward_distance(xy, ro) == pytest.approx(2.0)
+    assert _forward_distance(xy[::-1], ro) == pytest.approx(-2.0)  # walking backwards
+    assert _forward_distance(xy[:, ::-1], ro) == pytest.approx(0.0, abs=1e-9)  # sideways

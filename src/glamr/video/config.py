@@ -73,6 +73,7 @@ class VideoConfig:
     out_dir: str = "outputs/video/video"
     fov_deg: float = 60.0
     focal: Optional[float] = None
+    capture_fps: Optional[float] = None
     infiller_ckpt: str = "checkpoints/infiller.ckpt"
     traj_pred_ckpt: str = "checkpoints/traj_pred.ckpt"
     train_missing: bool = True

@@ -15,9 +15,11 @@ Configuration: ``conf/video.yaml`` with the schema :mod:`glamr.video.config`.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
+import math
 import os
 import subprocess
 import sys
@@ -135,6 +137,17 @@ def _check_length(video: Path, info: Any, window: int) -> None:
                         f"one window of the motion infiller ({window} frames); use a longer clip")
 
 
+def _capture_fps(cfg: Any, stream_fps: float) -> float:
+    """The clip's time base: ``capture_fps`` when set (slow-motion footage), else the stream's frame rate."""
+    if cfg.capture_fps is None:
+        return float(stream_fps)
+    fps = float(cfg.capture_fps)
+    if not (math.isfinite(fps) and fps > 0):
+        raise UserError(f"capture_fps={cfg.capture_fps}: must be a positive frame rate (the rate the clip was "
+                        f"filmed at, e.g. 59.94), or null for the stream's {stream_fps:.3f} fps")
+    return fps
+
+
 def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[str, Any]:
     """Run every stage on one video; returns the summary (also written to ``<out_dir>/summary.json``)."""
     import torch
@@ -163,6 +176,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     out.mkdir(parents=True, exist_ok=True)
     stages = _Stages(out, cfg.redo)
     print(f"{video}: {info.num_frames} frames, {info.width}x{info.height}, {info.fps:.3f} fps -> {out}", flush=True)
+    fps = _capture_fps(cfg, info.fps)
 
     _check_length(video, info, int(cfg.window))
     infiller, traj_pred = _load_networks(cfg)
@@ -181,7 +195,9 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
                 raise MissingFileError(src, "scene", "a scene record .npz of this video (glamr.scenes.record)")
             scene = load_scene(src)
             _check_scene_matches(scene, info, src)
-            sig_pose = _sig("scene", _file_sig(src))
+            if cfg.capture_fps is not None:
+                scene = dataclasses.replace(scene, fps=fps)
+            sig_pose = _sig("scene", _file_sig(src), fps)
             print(f"==> 1-2/4 scene record from {src} ({len(scene.persons)} people)")
         else:
             sig_track = _sig(_file_sig(video), _plain(cfg.track))
@@ -200,13 +216,13 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             if not ts.tracks:
                 raise UserError(f"{video}: no person found in {info.num_frames} frames (HOG + MediaPipe); a person "
                                 f"must be seen whole for at least {cfg.track.min_visible_frames} frames")
-            sig_pose = _sig(sig_track, _plain(cfg.pose), _plain(cfg.body), K.tolist())
+            sig_pose = _sig(sig_track, _plain(cfg.pose), _plain(cfg.body), K.tolist(), fps)
             t0 = time.perf_counter()
             if stages.current("pose", sig_pose, scene_path):
                 scene = load_scene(scene_path)
                 print(f"==> 2/4 reuse {scene_path}")
             else:
-                scene = fit_scene(ts, body, K, name=video.stem or "video", cfg=_plain(cfg.pose), progress=cfg.progress)
+                scene = fit_scene(dataclasses.replace(ts, fps=fps), body, K, name=video.stem or "video", cfg=_plain(cfg.pose), progress=cfg.progress)
                 save_scene(scene, scene_path)
                 stages.done("pose", sig_pose)
                 timings["pose"] = time.perf_counter() - t0
@@ -258,7 +274,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
                                                          np.asarray(p.frames), scene.fps)))
     if ex.overlay:
         files["overlay"] = str(export.render_overlay(iter_frames(video), scene, result, out / "overlay.mp4",
-                                                     progress=cfg.progress))
+                                                     fps=info.fps, progress=cfg.progress))
     world = None
     if ex.world_view:
         world = export.render_world_view(scene, result, out / "world_view.png",
@@ -273,7 +289,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     timings["export"] = time.perf_counter() - t0
     reproj = export.reprojection_errors(scene, result)
     timings["total"] = time.perf_counter() - t_start
-    summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "image_size": list(info.image_size),
+    summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "capture_fps": fps, "image_size": list(info.image_size),
                "people": len(scene.persons), "out_dir": str(out), "files": files,
                "reprojection_px": reproj, "world": world, "seconds": {k: round(v, 2) for k, v in timings.items()},
                "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)}}
@@ -292,7 +308,8 @@ def _print_summary(s: dict[str, Any]) -> None:
     w = s.get("world") or {}
     if w:
         print(f"camera path {w['camera_path_m']:.1f} m; "
-              + "; ".join(f"person {i}: path {p['path_m']:.1f} m, {p['camera_distance_m'][1]:.1f} m from the camera"
+              + "; ".join(f"person {i}: path {p['path_m']:.1f} m ({p['forward_m']:+.1f} m along their facing), "
+                          f"{p['camera_distance_m'][1]:.1f} m from the camera"
                           for i, p in enumerate(w["people"]) if p))
     print(f"done in {s['seconds']['total']:.0f} s. Outputs in {s['out_dir']}:")
     for k, v in s["files"].items():

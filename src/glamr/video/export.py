@@ -197,10 +197,11 @@ def _draw_skeleton(img: np.ndarray, uv: np.ndarray, color: Sequence[int], thickn
 
 
 def render_overlay(frames: Any, scene: SceneRecord, result: ResultRecord, path: str | os.PathLike,
-                   progress: bool = True) -> Path:
+                   fps: float | None = None, progress: bool = True) -> Path:
     """Overlay mp4: reprojected skeletons (result) and detected keypoints (scene record) on every frame.
 
-    ``frames`` is an iterable of ``(H, W, 3)`` uint8 RGB frames (e.g. :func:`glamr.video.frames.iter_frames`).
+    ``frames`` is an iterable of ``(H, W, 3)`` uint8 RGB frames (e.g. :func:`glamr.video.frames.iter_frames`);
+    ``fps``: the rate the mp4 plays at (the source video's; default the scene's).
     """
     import cv2
     from tqdm.auto import tqdm
@@ -214,7 +215,7 @@ def render_overlay(frames: Any, scene: SceneRecord, result: ResultRecord, path: 
         for k, f in enumerate(np.asarray(p.frames)):
             if p.vis[k]:
                 kp_by_frame.setdefault(int(f), []).append((i, p.kp2d[k]))
-    with VideoWriter(path, scene.fps) as w:
+    with VideoWriter(path, scene.fps if fps is None else fps) as w:
         for f, frame in enumerate(tqdm(frames, total=F, desc="overlay video", disable=not progress,
                                        dynamic_ncols=True, leave=False)):
             if f >= F:
@@ -352,8 +353,22 @@ def render_world_view(scene: SceneRecord, result: ResultRecord, png_path: str | 
         d = np.linalg.norm(pel[i, ok, :2] - C[ok, :2], axis=-1)
         summary["people"].append({"path_m": float(np.linalg.norm(np.diff(xy[ok], axis=0), axis=-1).sum()),
                                   "net_displacement_m": float(np.linalg.norm(xy[ok][-1] - xy[ok][0])),
+                                  "forward_m": _forward_distance(xy[ok], np.asarray(result.root_orient[i])[ok]),
                                   "camera_distance_m": [float(d.min()), float(np.median(d)), float(d.max())]})
     return summary
+
+
+def _forward_distance(xy: np.ndarray, root_orient: np.ndarray) -> float:
+    """Path length along the way the body faces (m): negative when a person moves backwards.
+
+    ``xy (F, 2)`` pelvis positions, ``root_orient (F, 3)`` world root orientations (axis-angle); the facing is
+    the body's forward (z) axis on the ground.
+    """
+    from scipy.spatial.transform import Rotation
+
+    face = Rotation.from_rotvec(np.asarray(root_orient, np.float64)).as_matrix()[:-1, :2, 2]
+    face = face / np.maximum(np.linalg.norm(face, axis=-1, keepdims=True), 1e-9)
+    return float((np.diff(xy, axis=0) * face).sum())
 
 
 # ---------------------------------------------------------------------------------------------------- viser
