@@ -288,4 +288,4 @@ def test_bad_smoothing_settings_are_one_line(override, key):
     with pytest.raises(ValueError, match=key):
         fit_settings(cfg.optim)
     stages, _, scene_kwargs = fit_settings(compose("optimize", []).optim)
-    assert scene_kwargs["root_smooth_sigma"] == 2.0 and scene_kwargs["observed_root_fade"] is None and stages
+    assert scene_kwargs["root_smooth_sigma"] == 2.0 and scene_kwargs["observed_root_fade"] == 15.0 and stages

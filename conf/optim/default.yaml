@@ -1,9 +1,11 @@
 # Global optimization schedule (SPEC section 5). Stages and w_psi are the paper's; the loss weights
 # (l2d, traj, reg, cam, pen) are set from the residuals of each term at the ground truth on a validation
 # split of the synthetic scenes (weight ~ number of residuals / mean residual, relative to l2d; see
-# docs/ARCHITECTURE.md "Loss weights"): with our term definitions the paper's 3DPW weights
-# (1, 1e5, 100, 1e4, 1e5) overfit the camera-frame depth (L_traj at its optimum falls ~10x below its value
-# at the truth). optim=paper: the paper's 3DPW weights; optim=h36m: its Human3.6M weights (no penetration).
+# docs/ARCHITECTURE.md "Loss weights"), and reg was then raised from 0.1 to 1 on a 30-scene validation
+# sweep (at 0.1 the trajectory's per-frame velocity offsets follow camera and depth errors). With our term
+# definitions the paper's 3DPW weights (1, 1e5, 100, 1e4, 1e5) overfit the camera-frame depth (L_traj at
+# its optimum falls ~10x below its value at the truth). optim=paper: the paper's 3DPW weights; optim=h36m:
+# its Human3.6M weights (no penetration).
 defaults:
   - optim_schema
   - _self_
@@ -26,13 +28,14 @@ camera_gaps: interpolate
 pose_smooth_sigma: 1.0
 # the same for the estimated camera-frame root orientation R~ (Eq. 1's cameras and L_traj's rotation)
 root_smooth_sigma: 2.0
-# optional, off by default: after the optimization, visible frames take their world root orientation from the
-# optimized camera and the (smoothed) R~ -- the trajectory's own orientation is held to the predictor by
-# w_psi's eta weight and misses the per-frame pelvis orientation the estimator sees. It places people seen
-# together better (Rel. trans. (vis) 0.52 -> 0.41 m on the 10-scene split) but the body then faces away from
-# its direction of travel by a few degrees, and G-MPJPE gets worse (770 -> 817 mm); see docs/ARCHITECTURE.md.
-# The correction fades over observed_root_fade frames into the gaps, smoothed over observed_root_sigma frames.
-observed_root_fade: null
+# after the optimization, visible frames take their world root orientation from the optimized camera and the
+# (smoothed) R~ -- the trajectory's own orientation is held to the predictor by w_psi's eta weight and misses
+# the per-frame pelvis orientation the estimator sees. People seen together are placed better (Rel. trans.
+# (vis), 30 test scenes: 1.03 -> 0.86 m; no_opt 2.29 m); G-MPJPE moves by -0.5% to +6% depending on the
+# split, as the body can face a few degrees away from its direction of travel (docs/ARCHITECTURE.md).
+# The correction fades over observed_root_fade frames into the gaps (null: off), smoothed over
+# observed_root_sigma frames.
+observed_root_fade: 15.0
 observed_root_sigma: 0.0
 stages:
   # a short first stage at a higher rate, then the paper's 500 iterations at lr 1e-3
@@ -40,9 +43,9 @@ stages:
     vars: [traj, camera]
     lr: 1.0e-2
     iters: 200
-    weights: {l2d: 1.0, traj: 5.0, reg: 0.1, cam: 200.0, pen: 1.0e3}
+    weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3}
   - name: main
     vars: [traj, camera]
     lr: 1.0e-3
     iters: 500
-    weights: {l2d: 1.0, traj: 5.0, reg: 0.1, cam: 200.0, pen: 1.0e3}
+    weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3}

@@ -8,9 +8,9 @@ stages:
     vars: [traj, camera]
     lr: 1.0e-2
     iters: 20
-    weights: {l2d: 1.0, traj: 5.0, reg: 0.1, cam: 200.0, pen: 1.0e3}
+    weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3}
   - name: main
     vars: [traj, camera]
     lr: 1.0e-3
     iters: 50
-    weights: {l2d: 1.0, traj: 5.0, reg: 0.1, cam: 200.0, pen: 1.0e3}
+    weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3}
