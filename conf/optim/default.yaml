@@ -31,8 +31,9 @@ root_smooth_sigma: 2.0
 # after the optimization, visible frames take their world root orientation from the optimized camera and the
 # (smoothed) R~ -- the trajectory's own orientation is held to the predictor by w_psi's eta weight and misses
 # the per-frame pelvis orientation the estimator sees. People seen together are placed better (Rel. trans.
-# (vis), 30 test scenes: 1.03 -> 0.86 m; no_opt 2.29 m); G-MPJPE moves by -0.5% to +6% depending on the
-# split, as the body can face a few degrees away from its direction of travel (docs/ARCHITECTURE.md).
+# (vis), 30 test / 30 val scenes: 1.03 -> 0.86 / 0.81 -> 0.70 m; no_opt 2.29 / 2.32 m); G-MPJPE moves by
+# -0.5% (6-scene demo split) to +5% / +9% (test / val), as the body can face a few degrees away from its
+# direction of travel (docs/ARCHITECTURE.md).
 # The correction fades over observed_root_fade frames into the gaps (null: off), smoothed over
 # observed_root_sigma frames.
 observed_root_fade: 15.0
