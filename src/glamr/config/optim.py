@@ -42,7 +42,7 @@ class OptimConfig:
     camera_gaps: str = "interpolate"  # starting cameras where nobody is visible: interpolate | copy
     pose_smooth_sigma: float = 1.0  # frames; temporal smoothing of the estimated body pose (0: off)
     root_smooth_sigma: float = 2.0  # frames; the same for the estimated camera-frame root orientation
-    observed_root_fade: Optional[float] = None  # visible frames' world root from camera and R~ (None: off)
+    observed_root_fade: Optional[float] = 15.0  # visible frames' world root from camera and R~ (None: off)
     observed_root_sigma: float = 0.0  # frames; smoothing of that correction
     stages: List[StageConfig] = field(default_factory=list)
 

@@ -222,7 +222,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
                 scene = load_scene(scene_path)
                 print(f"==> 2/4 reuse {scene_path}")
             else:
-                scene = fit_scene(dataclasses.replace(ts, fps=fps), body, K, name=video.stem or "video", cfg=_plain(cfg.pose), progress=cfg.progress)
+                scene = fit_scene(dataclasses.replace(ts, fps=fps), body, K, name=video.stem or "video",
+                                  cfg=_plain(cfg.pose), progress=cfg.progress)
                 save_scene(scene, scene_path)
                 stages.done("pose", sig_pose)
                 timings["pose"] = time.perf_counter() - t0
@@ -289,8 +290,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     timings["export"] = time.perf_counter() - t0
     reproj = export.reprojection_errors(scene, result)
     timings["total"] = time.perf_counter() - t_start
-    summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "capture_fps": fps, "image_size": list(info.image_size),
-               "people": len(scene.persons), "out_dir": str(out), "files": files,
+    summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "capture_fps": fps,
+               "image_size": list(info.image_size), "people": len(scene.persons), "out_dir": str(out), "files": files,
                "reprojection_px": reproj, "world": world, "seconds": {k: round(v, 2) for k, v in timings.items()},
                "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)}}
     write_json_atomic(out / "summary.json", summary)
