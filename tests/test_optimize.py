@@ -6,6 +6,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from conftest import REPO, compose
 from glamr.eval.results import load_result
@@ -69,6 +70,8 @@ def test_bad_stage_weight_names_the_key(tmp_path, tiny_ckpts):
         Stage.from_config({"name": "s", "weights": {"l3d": 1.0}})
     with pytest.raises(ValueError, match="cameras"):
         Stage.from_config({"name": "s", "vars": ["cameras"]})
+    with pytest.raises(ValueError, match="solo_vars.*trajectory"):
+        Stage.from_config({"name": "s", "solo_vars": ["trajectory"]})
 
 
 def robustness_scene(tmp_path, tiny_ckpts):
@@ -146,6 +149,26 @@ def test_non_finite_loss_stops_the_stage_and_keeps_the_last_finite_state(monkeyp
     assert "cam" in res.stopped["s"] and "iteration 5" in res.stopped["s"]
     assert len(res.losses["s"]["total"]) == 5
     assert torch.isfinite(res.joints).all() and torch.isfinite(res.T_w2c).all()
+
+
+def test_solo_vars_apply_when_no_two_people_are_seen_together():
+    """The default first stage moves only the camera unless two people are visible in the same frame."""
+    st = Stage.from_config({"name": "warmup", "vars": ["traj", "camera"], "solo_vars": ["camera"],
+                            "lr": 1e-2, "iters": 30, "weights": {"l2d": 1.0, "traj": 5.0, "reg": 1.0, "cam": 200.0}})
+    assert st.variables(False) == ("camera",) and st.variables(True) == ("traj", "camera")
+    assert Stage("s").variables(False) == ("traj", "camera")
+    apart = tiny_inputs(P=2, F=20)
+    apart.vis[0, 10:] = False
+    apart.vis[1, :10] = False  # two people, never visible in the same frame
+    for x, traj_moves in ((tiny_inputs(P=1), False), (apart, False), (tiny_inputs(P=2), True)):
+        f = GlobalFitter(x, progress=False)
+        cam0 = f.cam_pos.detach().clone()
+        res = f.run([st])
+        assert (f.d_psi.detach().abs().max() > 0) == traj_moves
+        assert not torch.allclose(f.cam_pos.detach(), cam0)
+        assert res.losses["warmup"]["total"][-1] < res.losses["warmup"]["total"][0]
+    default = OmegaConf.load(REPO / "conf/optim/default.yaml")
+    assert list(default.stages[0].solo_vars) == ["camera"] and "solo_vars" not in default.stages[1]
 
 
 def test_fitter_reduces_the_loss_and_is_vectorised_over_people():

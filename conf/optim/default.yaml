@@ -39,9 +39,13 @@ root_smooth_sigma: 2.0
 observed_root_fade: 15.0
 observed_root_sigma: 0.0
 stages:
-  # a short first stage at a higher rate, then the paper's 500 iterations at lr 1e-3
+  # a short first stage at a higher rate, then the paper's 500 iterations at lr 1e-3. Where no two people are
+  # visible in the same frame the first stage moves only the cameras (solo_vars): there every data term is
+  # unchanged by moving a trajectory and the cameras together, and at lr 1e-2 Adam moved the trajectories off
+  # the predictor's and the main stage's regulariser did not bring them back (docs/ARCHITECTURE.md).
   - name: warmup
     vars: [traj, camera]
+    solo_vars: [camera]
     lr: 1.0e-2
     iters: 200
     weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3}

@@ -6,6 +6,7 @@ name: fast
 stages:
   - name: warmup
     vars: [traj, camera]
+    solo_vars: [camera]
     lr: 1.0e-2
     iters: 20
     weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3}

@@ -22,6 +22,8 @@ class LossWeights:
 class StageConfig:
     name: str = "main"
     vars: List[str] = field(default_factory=lambda: ["traj", "camera"])
+    # the variables of this stage when no two people are visible in the same frame (null: ``vars``)
+    solo_vars: Optional[List[str]] = None
     lr: float = 1e-3
     iters: int = 500
     weights: LossWeights = field(default_factory=LossWeights)

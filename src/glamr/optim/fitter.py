@@ -66,6 +66,11 @@ class FitInputs:
     def num_frames(self) -> int:
         return int(self.psi_hat.shape[1])
 
+    @property
+    def shared_view(self) -> bool:
+        """Whether two or more people are visible in the same frame somewhere."""
+        return bool((self.vis.sum(0) >= 2).any())
+
 
 @dataclass
 class Stage:
@@ -74,6 +79,15 @@ class Stage:
     lr: float = 1e-3
     iters: int = 500
     weights: dict[str, float] = field(default_factory=lambda: dict(l2d=1.0, traj=1e5, reg=100.0, cam=1e4, pen=1e5))
+    #: the variables when no two people are visible in the same frame -- one person, or people seen only at
+    #: different times (None: ``vars``). Then every data term is invariant to moving a person's trajectory and
+    #: the camera together, so a stage that moves both at a high rate shifts the trajectories off the
+    #: predictor's for nothing but camera smoothness.
+    solo_vars: tuple[str, ...] | None = None
+
+    def variables(self, shared: bool) -> tuple[str, ...]:
+        """The variables of this stage; ``shared``: two or more people are visible in some frame."""
+        return self.vars if shared or self.solo_vars is None else self.solo_vars
 
     @classmethod
     def from_config(cls, c: Mapping[str, Any]) -> "Stage":
@@ -82,12 +96,16 @@ class Stage:
         if unknown:
             raise ValueError(f"optim stage {c.get('name')!r}: unknown loss weight(s) {sorted(unknown)}; "
                              f"valid: {list(LOSS_TERMS)}")
-        bad_vars = set(c.get("vars", ())) - {"traj", "camera"}
-        if bad_vars:
-            raise ValueError(f"optim stage {c.get('name')!r}: unknown vars {sorted(bad_vars)}; valid: traj, camera")
+        solo = c.get("solo_vars")
+        for key, names in (("vars", c.get("vars", ())), ("solo_vars", solo or ())):
+            bad_vars = set(names) - {"traj", "camera"}
+            if bad_vars:
+                raise ValueError(f"optim stage {c.get('name')!r}: unknown {key} {sorted(bad_vars)}; "
+                                 "valid: traj, camera")
         return cls(name=str(c.get("name", "stage")), vars=tuple(c.get("vars", ("traj", "camera"))),
                    lr=float(c.get("lr", 1e-3)), iters=int(c.get("iters", 500)),
-                   weights={k: float(w.get(k, 0.0)) for k in LOSS_TERMS})
+                   weights={k: float(w.get(k, 0.0)) for k in LOSS_TERMS},
+                   solo_vars=None if solo is None else tuple(solo))
 
 
 @dataclass
@@ -189,7 +207,7 @@ class GlobalFitter:
                 p.copy_(s)
 
     def run_stage(self, stage: Stage) -> tuple[dict[str, list[float]], str | None]:
-        params = self._params(stage.vars)
+        params = self._params(stage.variables(self.x.shared_view))
         curves: dict[str, list[float]] = {k: [] for k in (*LOSS_TERMS, "total")}
         if not params or stage.iters <= 0:
             return curves, None
