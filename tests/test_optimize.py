@@ -312,3 +312,70 @@ def test_bad_smoothing_settings_are_one_line(override, key):
         fit_settings(cfg.optim)
     stages, _, scene_kwargs = fit_settings(compose("optimize", []).optim)
     assert scene_kwargs["root_smooth_sigma"] == 2.0 and scene_kwargs["observed_root_fade"] == 15.0 and stages
+
+
+def _following_camera_world(F=60, speed=0.04):
+    """One person walking +y at ``speed`` m/frame, a camera 6 m behind following; returns the pieces."""
+    from glamr.geometry import global_to_ego, invert, make_transform, project
+
+    g = torch.Generator().manual_seed(3)
+    c, s = math.cos(math.pi), math.sin(math.pi)
+    up_facing_y = torch.tensor([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]) @ torch.tensor([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    R = up_facing_y.expand(1, F, 3, 3).clone()  # stood up (body y -> world z), facing +y
+    trans = torch.zeros(1, F, 3)
+    trans[..., 1], trans[..., 2] = torch.arange(F) * speed, 0.9
+    psi = global_to_ego(trans, R)
+    bj = torch.randn(1, F, 24, 3, generator=g).mul(0.3).expand(1, F, 24, 3).clone()
+    bj[:, :, 0] = 0.0
+    bj[:, 1:] = bj[:, :1]
+    joints = torch.einsum("pfij,pfkj->pfki", R, bj) + trans[:, :, None]
+    R_c2w = torch.tensor([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]).expand(F, 3, 3)
+    T_c2w = make_transform(R_c2w, trans[0] + torch.tensor([0.0, -6.0, 0.8]))
+    T_w2c = invert(T_c2w)
+    K = torch.tensor([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    jc = torch.einsum("fij,pfkj->pfki", T_w2c[:, :3, :3], joints) + T_w2c[None, :, None, :3, 3]
+    kp = torch.cat([project(jc, K), torch.ones(1, F, 24, 1)], -1)
+    c_R = T_w2c[None, :, :3, :3] @ R
+    return dict(psi=psi, trans=trans, R=R, bj=bj, K=K, kp=kp, c_R=c_R, c_pelvis=jc[:, :, 0], T_c2w=T_c2w)
+
+
+@pytest.mark.parametrize("measured", [True, False])
+def test_measured_camera_motion_moves_a_lone_person_off_a_wrong_prediction(measured):
+    """One person: without a camera cue the result is the predictor's trajectory (here: standing, turning);
+    with the cameras' measured frame-to-frame motion (term vo) it follows the true walk."""
+    from glamr.geometry import invert
+    from glamr.optim.camera_init import chain_cameras, implied_cameras, init_cameras, pose_matrix
+    from glamr.geometry import ego_to_global
+    from glamr.optim.pipeline import fit_settings, observed_psi
+
+    F = 60
+    w = _following_camera_world(F)
+    psi_hat = w["psi"].clone()
+    psi_hat[:, 1:, :2] = 0.0  # the predictor says: standing still ...
+    psi_hat[:, 1:, 3] = 0.01  # ... and turning 34 degrees
+    trans0, R0 = ego_to_global(psi_hat)
+    vis = torch.ones(1, F, dtype=torch.bool)
+    T_c2w = init_cameras(implied_cameras(pose_matrix(R0, trans0), pose_matrix(w["c_R"], w["c_pelvis"])), vis)
+    cam_rel = cam_rel_w = psi_init = None
+    if measured:
+        cam_rel = invert(w["T_c2w"][1:]) @ w["T_c2w"][:-1]
+        cam_rel_w = torch.ones(F - 1)
+        T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, 0)
+        pad = dict(c_R=w["c_R"], c_pelvis=w["c_pelvis"], j0=torch.zeros(1, 3), vis=vis, psi=psi_hat)
+        psi_init = observed_psi(pad, T_c2w)
+    x = FitInputs(K=w["K"], exists=vis, vis=vis, psi_hat=psi_hat, body_joints=w["bj"], j0=torch.zeros(1, 3),
+                  kp2d=w["kp"], est_c_pelvis=w["c_pelvis"], est_c_R=w["c_R"], T_c2w_init=T_c2w,
+                  cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init)
+    assert x.shared_view == measured  # a measured camera ties the trajectory to the world
+    stages, kwargs, _ = fit_settings(OmegaConf.load(REPO / "conf/optim/default.yaml"))
+    assert all(st.weights["vo"] > 0 for st in stages)
+    res = GlobalFitter(x, progress=False, **kwargs).run(stages)
+    walked = float(res.trans[0, -1, 1] - res.trans[0, 0, 1])
+    true = float(w["trans"][0, -1, 1] - w["trans"][0, 0, 1])  # 2.36 m
+    rel = w["R"][0, -1].T @ res.root_R[0, -1]  # orientation error at the last frame
+    heading = math.degrees(math.acos(max(-1.0, min(1.0, (float(torch.trace(rel)) - 1) / 2))))
+    if measured:
+        assert abs(walked - true) < 0.1 * true and abs(heading) < 3.0
+        assert res.losses["main"]["vo"][-1] > 0
+    else:
+        assert walked < 0.5 * true and heading > 15.0

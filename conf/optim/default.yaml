@@ -38,6 +38,11 @@ root_smooth_sigma: 2.0
 # observed_root_sigma frames.
 observed_root_fade: 15.0
 observed_root_sigma: 0.0
+# vo: the cameras' frame-to-frame motion against a measured one, where the scene record has it (python demo.py
+# measures it on the video's static ground, glamr.video.camera_motion; synthetic scenes and the datasets have
+# none, so there it does nothing). With it the trajectories start from where the measured cameras see the
+# people (glamr.optim.pipeline.observed_psi). Its weight is set far above cam's: camera smoothness alone
+# would slow a measured camera down by cam / (cam + vo) (17% at vo = 1e3).
 stages:
   # a short first stage at a higher rate, then the paper's 500 iterations at lr 1e-3. Where no two people are
   # visible in the same frame the first stage moves only the cameras (solo_vars): there every data term is
@@ -48,9 +53,9 @@ stages:
     solo_vars: [camera]
     lr: 1.0e-2
     iters: 200
-    weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3}
+    weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3, vo: 1.0e5}
   - name: main
     vars: [traj, camera]
     lr: 1.0e-3
     iters: 500
-    weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3}
+    weights: {l2d: 1.0, traj: 5.0, reg: 1.0, cam: 200.0, pen: 1.0e3, vo: 1.0e5}

@@ -9,13 +9,17 @@ from . import store
 
 @dataclass
 class LossWeights:
-    """(lambda_2D, lambda_traj, lambda_reg, lambda_cam, lambda_pen); 0 switches a term off."""
+    """(lambda_2D, lambda_traj, lambda_reg, lambda_cam, lambda_pen) and lambda_vo; 0 switches a term off.
+
+    ``vo`` (not in the paper) ties the cameras' frame-to-frame motion to a measured one where the scene
+    record carries it (``cam_rel``, e.g. from the video's static ground); without one it does nothing."""
 
     l2d: float = 1.0
     traj: float = 1e5
     reg: float = 100.0
     cam: float = 1e4
     pen: float = 1e5
+    vo: float = 0.0
 
 
 @dataclass

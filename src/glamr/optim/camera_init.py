@@ -17,8 +17,8 @@ import torch
 
 from ..geometry import compose, invert, make_transform, omega, rot_z
 
-__all__ = ["pose_matrix", "implied_cameras", "fill_camera_gaps", "interpolate_camera_gaps", "init_cameras",
-           "placement_to_reference"]
+__all__ = ["chain_cameras", "pose_matrix", "implied_cameras", "fill_camera_gaps", "interpolate_camera_gaps",
+           "init_cameras", "placement_to_reference"]
 
 
 def pose_matrix(R: torch.Tensor, pelvis: torch.Tensor) -> torch.Tensor:
@@ -129,3 +129,19 @@ def placement_to_reference(
     t = ((target - cam_pos @ Rz.T) * w).sum(0)
     t = torch.cat([t[:2], t.new_zeros(1)])
     return make_transform(Rz, t)
+
+
+def chain_cameras(T_c2w: torch.Tensor, cam_rel: torch.Tensor, cam_rel_w: torch.Tensor, anchor: int = 0
+                  ) -> torch.Tensor:
+    """Cameras ``(F, 4, 4)`` (camera -> world, torch) that follow the measured motion ``cam_rel`` from frame
+    ``anchor`` on and back from it; steps with weight 0 keep the motion between the given ``T_c2w``."""
+    F = T_c2w.shape[0]
+    out = T_c2w.clone()
+    meas = cam_rel_w > 0
+    for t in range(anchor, F - 1):  # forward: c2w_{t+1} = c2w_t @ inv(T_{t+1<-t})
+        step = invert(cam_rel[t]) if meas[t] else invert(T_c2w[t]) @ T_c2w[t + 1]
+        out[t + 1] = out[t] @ step
+    for t in range(anchor - 1, -1, -1):  # backward: c2w_t = c2w_{t+1} @ T_{t+1<-t}
+        step = cam_rel[t] if meas[t] else invert(T_c2w[t + 1]) @ T_c2w[t]
+        out[t] = out[t + 1] @ step
+    return out

@@ -16,6 +16,7 @@ from ..geometry import ego_to_global, invert, make_transform, matrix_to_rot6d, r
 from .losses import (
     PSI_WEIGHTS_PAPER,
     camera_frame_loss,
+    camera_motion_loss,
     camera_smoothness,
     penetration_loss,
     reprojection_loss,
@@ -26,7 +27,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["FitInputs", "Stage", "FitResult", "GlobalFitter", "LOSS_TERMS", "SPHERE_RADII"]
 
-LOSS_TERMS = ("l2d", "traj", "reg", "cam", "pen")
+LOSS_TERMS = ("l2d", "traj", "reg", "cam", "pen", "vo")
 
 #: step scale of the trajectory offsets (dx, dy, z, dphi, eta) relative to the stage's learning rate
 PSI_STEP_SCALE = (0.05, 0.05, 1.0, 0.02, 1.0)
@@ -44,7 +45,8 @@ class FitInputs:
     ``(P, F, 10)`` predicted egocentric trajectories already placed in one world; body_joints ``(P, F, 24, 3)``
     root-relative joints of the (infilled) body pose with identity root orientation; j0 ``(P, 3)`` rest
     pelvis (pelvis = trans + j0); kp2d ``(P, F, 24, 3)``; est_c_pelvis ``(P, F, 3)`` and est_c_R
-    ``(P, F, 3, 3)`` stage-2 camera-frame root; T_c2w_init ``(F, 4, 4)``.
+    ``(P, F, 3, 3)`` stage-2 camera-frame root; T_c2w_init ``(F, 4, 4)``; optional measured camera motion
+    cam_rel ``(F-1, 4, 4)`` (``T_{c_{t+1} <- c_t}``) with its weights cam_rel_w ``(F-1,)`` (term ``vo``).
     """
 
     K: torch.Tensor
@@ -57,6 +59,10 @@ class FitInputs:
     est_c_pelvis: torch.Tensor
     est_c_R: torch.Tensor
     T_c2w_init: torch.Tensor
+    cam_rel: torch.Tensor | None = None
+    cam_rel_w: torch.Tensor | None = None
+    #: where the trajectories start (None: psi_hat); L_reg still pulls them to psi_hat
+    psi_init: torch.Tensor | None = None
 
     @property
     def num_people(self) -> int:
@@ -67,9 +73,14 @@ class FitInputs:
         return int(self.psi_hat.shape[1])
 
     @property
+    def has_camera_motion(self) -> bool:
+        return self.cam_rel is not None and self.cam_rel_w is not None and bool((self.cam_rel_w > 0).any())
+
+    @property
     def shared_view(self) -> bool:
-        """Whether two or more people are visible in the same frame somewhere."""
-        return bool((self.vis.sum(0) >= 2).any())
+        """Whether moving a person's trajectory and the cameras together changes the loss: two or more
+        people are visible in the same frame somewhere, or the camera's motion is measured (term ``vo``)."""
+        return bool((self.vis.sum(0) >= 2).any()) or self.has_camera_motion
 
 
 @dataclass
@@ -147,7 +158,12 @@ class GlobalFitter:
         # time, so their steps are scaled down to keep the accumulated trajectory change per step bounded
         sc = tuple(float(v) for v in psi_step_scale)
         self.psi_scale = inputs.psi_hat.new_tensor([sc[0], sc[1], sc[2], sc[3]] + [sc[4]] * 6)
-        self.d_psi = torch.zeros_like(inputs.psi_hat, requires_grad=True)
+        if inputs.psi_init is None:
+            self.d_psi = torch.zeros_like(inputs.psi_hat, requires_grad=True)
+        else:
+            d = (inputs.psi_init - inputs.psi_hat) * inputs.exists.to(dtype)[..., None]
+            d[..., 3] = torch.atan2(torch.sin(d[..., 3]), torch.cos(d[..., 3]))
+            self.d_psi = (d / self.psi_scale).detach().clone().requires_grad_(True)
         self.cam_r6 = matrix_to_rot6d(inputs.T_c2w_init[:, :3, :3]).clone().requires_grad_(True)
         self.cam_pos = inputs.T_c2w_init[:, :3, 3].clone().requires_grad_(True)
         radii = torch.tensor(SPHERE_RADII, dtype=dtype)
@@ -188,6 +204,8 @@ class GlobalFitter:
             out["reg"] = trajectory_regularizer(psi, x.psi_hat, x.exists, self.psi_weights)
         if weights.get("cam", 0.0):
             out["cam"] = camera_smoothness(self.T_c2w(), order=self.cam_smooth_order)
+        if weights.get("vo", 0.0) and x.has_camera_motion:
+            out["vo"] = camera_motion_loss(self.T_c2w(), x.cam_rel, x.cam_rel_w)
         if weights.get("pen", 0.0) and x.num_people > 1:
             mids = 0.5 * (joints[:, :, self._bone_child] + joints[:, :, self._bone_parent])
             out["pen"] = penetration_loss(torch.cat([joints, mids], dim=2), x.exists, self.sphere_radii)

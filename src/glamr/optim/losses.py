@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-from ..geometry import matrix_to_rot6d, project
+from ..geometry import invert, matrix_to_rot6d, project
 
 __all__ = [
     "masked_mean",
@@ -16,6 +16,7 @@ __all__ = [
     "camera_frame_loss",
     "trajectory_regularizer",
     "camera_smoothness",
+    "camera_motion_loss",
     "penetration_loss",
     "PSI_WEIGHTS_PAPER",
 ]
@@ -111,6 +112,23 @@ def camera_smoothness(T_c2w: torch.Tensor, order: int = 1) -> torch.Tensor:
             return x.new_zeros(())
         x = x[1:] - x[:-1]
     return x.square().sum(-1).mean()
+
+
+def camera_motion_loss(T_c2w: torch.Tensor, cam_rel: torch.Tensor, weight: torch.Tensor,
+                       rot_weight: float = 1.0) -> torch.Tensor:
+    """Lvo: the cameras' frame-to-frame motion against a measured one (visual odometry, :mod:`glamr.video`).
+
+    ``T_c2w`` ``(F, 4, 4)``; ``cam_rel`` ``(F-1, 4, 4)`` measured ``T_{c_{t+1} <- c_t}``; ``weight (F-1,)``
+    (0 = not measured). Per step: squared translation error (m) + ``rot_weight`` x squared Frobenius error of
+    the rotation; weighted mean over the steps.
+    """
+    if T_c2w.shape[0] < 2:
+        return T_c2w.new_zeros(())
+    step = invert(T_c2w[1:]) @ T_c2w[:-1]  # maps camera t coordinates to camera t+1
+    e_t = (step[:, :3, 3] - cam_rel[:, :3, 3]).square().sum(-1)
+    e_r = (step[:, :3, :3] - cam_rel[:, :3, :3]).square().sum((-1, -2))
+    w = weight.to(T_c2w.dtype)
+    return ((e_t + rot_weight * e_r) * w).sum() / w.sum().clamp(min=1e-9)
 
 
 def penetration_loss(

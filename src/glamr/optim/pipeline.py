@@ -26,6 +26,7 @@ from ..body import BodyModel
 from ..eval.results import ResultRecord
 from ..geometry import (
     aa_to_matrix,
+    compose,
     ego_to_global,
     global_to_ego,
     invert,
@@ -34,7 +35,7 @@ from ..geometry import (
 )
 from ..models.baselines import slerp_infill
 from ..scenes.record import PersonTrack, SceneRecord
-from .camera_init import implied_cameras, init_cameras, placement_to_reference, pose_matrix
+from .camera_init import chain_cameras, implied_cameras, init_cameras, placement_to_reference, pose_matrix
 from .fitter import FitInputs, GlobalFitter, Stage
 
 log = logging.getLogger(__name__)
@@ -403,10 +404,20 @@ def optimize_scene(
             P_g = pose_matrix(R0, trans0 + pad["j0"][:, None])
             P_c = pose_matrix(pad["c_R"], pad["c_pelvis"])
             T_c2w = init_cameras(implied_cameras(P_g, P_c), pad["vis"], gaps=camera_gaps if spec.optimize else "copy")
+        cam_rel = cam_rel_w = psi_init = None
+        if scene.cam_rel is not None and spec.camera != "static" and float(np.max(scene.cam_rel_w, initial=0)) > 0:
+            cam_rel = torch.as_tensor(scene.cam_rel, dtype=torch.float32)
+            cam_rel_w = torch.as_tensor(scene.cam_rel_w, dtype=torch.float32)
+            if spec.optimize:  # start from the measured motion, anchored where someone is first seen
+                seen = pad["vis"].any(0).nonzero()
+                anchor = int(seen[0]) if len(seen) else 0
+                T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
+                psi_init = observed_psi(pad, T_c2w)
         K = torch.as_tensor(scene.K, dtype=torch.float32)
         inputs = FitInputs(K=K, exists=pad["exists"], vis=pad["vis"], psi_hat=pad["psi"],
                            body_joints=pad["body_joints"], j0=pad["j0"], kp2d=pad["kp2d"],
-                           est_c_pelvis=pad["c_pelvis"], est_c_R=pad["c_R"], T_c2w_init=T_c2w)
+                           est_c_pelvis=pad["c_pelvis"], est_c_R=pad["c_R"], T_c2w_init=T_c2w,
+                           cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init)
         fitter = GlobalFitter(inputs, progress=progress, **dict(fit_kwargs or {}))
         if spec.optimize:
             res = fitter.run(stages)
@@ -442,6 +453,25 @@ def optimize_scene(
                                 "excluded": info["excluded"], "stopped": info["stopped"],
                                 "seconds": info["seconds"]})
     return result, info
+
+
+def observed_psi(pad: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Tensor:
+    """Egocentric trajectories ``(P, F, 10)`` that follow the people as the cameras ``T_c2w`` see them.
+
+    On a visible frame whose previous frame is visible too, the step (and the height and tilt) is the one
+    of the camera-frame estimate placed by that frame's camera; elsewhere (the first frame, gaps, the frame
+    after a gap) it is the predictor's (``pad["psi"]``). The optimization's starting point when the cameras
+    come from measured motion: the predictor's trajectory can be metres and tens of degrees off those cameras,
+    further than the trajectory offsets move in a few hundred steps.
+    """
+    P_w = compose(T_c2w[None], pose_matrix(pad["c_R"], pad["c_pelvis"]))  # (P, F, 4, 4)
+    trans = P_w[..., :3, 3] - pad["j0"][:, None]
+    psi_obs = global_to_ego(trans, P_w[..., :3, :3])
+    vis = pad["vis"]
+    use = vis.clone()
+    use[:, 1:] &= vis[:, :-1]
+    use[:, 0] = False
+    return torch.where(use[..., None], psi_obs, pad["psi"])
 
 
 def _sample_joints(preps, res, body, P, F, S) -> np.ndarray:

@@ -14,7 +14,10 @@ Conventions
 Scene level (``SceneRecord``)
     name, source (dataset name), fps, image_size ``(2,)`` int (w, h), K ``(3, 3)`` (the intrinsics the
     method assumes), num_frames F, persons, gt_T_w2c ``(F, 4, 4)`` or None, gt_K ``(F, 3, 3)`` or None
-    (exact per-frame intrinsics where they differ from ``K``, e.g. the Dynamic-H36M window), meta (JSON dict).
+    (exact per-frame intrinsics where they differ from ``K``, e.g. the Dynamic-H36M window), meta (JSON dict);
+    optional measured camera motion (from the static background, e.g. :mod:`glamr.video.camera_motion`, or
+    any visual odometry / SLAM): cam_rel ``(F-1, 4, 4)`` the rigid motion ``T_{c_{t+1} <- c_t}`` of camera
+    coordinates from frame t to t+1 (metres), cam_rel_w ``(F-1,)`` its confidence (0 = no measurement).
 Per person (``PersonTrack``), T frames of the track:
     frames ``(T,)`` int64 increasing global indices; bbox ``(T, 4)`` xyxy pixels; vis ``(T,)`` bool;
     est_body_pose ``(T, 23, 3)``, est_root_orient ``(T, 3)`` (R~), est_trans ``(T, 3)`` (T~), est_betas
@@ -131,6 +134,8 @@ class SceneRecord:
     gt_K: np.ndarray | None = None  # (F, 3, 3)
     source: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
+    cam_rel: np.ndarray | None = None  # (F-1, 4, 4) measured T_{c_{t+1} <- c_t}
+    cam_rel_w: np.ndarray | None = None  # (F-1,) its confidence, 0 = none
 
     def validate(self, where: str | None = None) -> "SceneRecord":
         where = where or self.name
@@ -145,6 +150,16 @@ class SceneRecord:
                 v = np.asarray(v, dtype=np.float32)
                 setattr(self, key, v)
                 _check(v, (F, 4, 4) if key == "gt_T_w2c" else (F, 3, 3), where, key)
+        if (self.cam_rel is None) != (self.cam_rel_w is None):
+            raise SceneFormatError(f"{where}: cam_rel and cam_rel_w come together (one is missing)")
+        if self.cam_rel is not None:
+            self.cam_rel = np.asarray(self.cam_rel, dtype=np.float32)
+            self.cam_rel_w = np.asarray(self.cam_rel_w, dtype=np.float32)
+            _check(self.cam_rel, (max(F - 1, 0), 4, 4), where, "cam_rel")
+            _check(self.cam_rel_w, (max(F - 1, 0),), where, "cam_rel_w")
+            if not (np.isfinite(self.cam_rel).all() and np.isfinite(self.cam_rel_w).all()
+                    and (self.cam_rel_w >= 0).all()):
+                raise SceneFormatError(f"{where}: cam_rel / cam_rel_w must be finite, weights >= 0")
         for i, p in enumerate(self.persons):
             p.validate(where, prefix=f"p{i}_")
             if p.num_frames and (p.frames[0] < 0 or p.frames[-1] >= F):
@@ -162,7 +177,7 @@ class SceneRecord:
             "num_frames": np.array(int(self.num_frames)), "num_persons": np.array(len(self.persons)),
             "meta": np.array(json.dumps(self.meta, sort_keys=True, default=_json_default)),
         }
-        for key in ("gt_T_w2c", "gt_K"):
+        for key in ("gt_T_w2c", "gt_K", "cam_rel", "cam_rel_w"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
         for i, p in enumerate(self.persons):
@@ -223,6 +238,7 @@ def load_scene(path: str | os.PathLike) -> SceneRecord:
         name=str(arrays["name"]), fps=float(arrays["fps"]), image_size=arrays["image_size"], K=arrays["K"],
         num_frames=int(arrays["num_frames"]), persons=persons,
         gt_T_w2c=arrays.get("gt_T_w2c"), gt_K=arrays.get("gt_K"),
+        cam_rel=arrays.get("cam_rel"), cam_rel_w=arrays.get("cam_rel_w"),
         source=str(arrays.get("source", "")), meta=json.loads(str(arrays.get("meta", "{}"))),
     )
     try:

@@ -9,7 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, List, Optional
 
-__all__ = ["TrackConfig", "PoseConfig", "ExportConfig", "ViserConfig", "VideoConfig", "register"]
+__all__ = ["TrackConfig", "PoseConfig", "CameraMotionConfig", "ExportConfig", "ViserConfig", "VideoConfig",
+           "register"]
 
 
 @dataclass
@@ -52,6 +53,25 @@ class PoseConfig:
 
 
 @dataclass
+class CameraMotionConfig:
+    """Stage 2b (:mod:`glamr.video.camera_motion`): the camera's motion from the static ground."""
+
+    enabled: bool = True  # false: the camera's motion comes from the people alone (GLAMR as published)
+    max_features: int = 400  # ground corners tracked per frame
+    quality: float = 0.005  # Shi-Tomasi quality level
+    min_distance: int = 7  # pixels between corners
+    max_depth: float = 25.0  # ground points farther than this (m) are left out
+    box_margin: float = 0.15  # people's boxes, widened by this fraction, are masked out
+    foot_height: float = 0.03  # the fitted toe joints' height above the floor (m)
+    plane_smooth_frames: float = 5.0  # Gaussian smoothing of the floor's height over time (frames)
+    fb_max_px: float = 0.5  # forward-backward flow check (pixels)
+    ransac_iters: int = 200
+    ransac_tol: float = 0.01  # inlier distance relative to depth
+    min_inliers: int = 30  # a frame pair with fewer agreeing ground points is not measured
+    seed: int = 0
+
+
+@dataclass
 class ExportConfig:
     bvh: bool = True
     overlay: bool = True
@@ -85,6 +105,7 @@ class VideoConfig:
     min_visible_frames: int = 5
     track: TrackConfig = field(default_factory=TrackConfig)
     pose: PoseConfig = field(default_factory=PoseConfig)
+    camera_motion: CameraMotionConfig = field(default_factory=CameraMotionConfig)
     export: ExportConfig = field(default_factory=ExportConfig)
     viser: ViserConfig = field(default_factory=ViserConfig)
     # config groups (their own schemas check them)

@@ -4,7 +4,9 @@ Stages (each saves its output in ``out_dir`` and is reused on a rerun while its 
 unchanged; ``redo=<stage>`` reruns from a stage on):
 
 1. ``track``    -> ``tracks.npz``  people boxes, visibility, MediaPipe landmarks (:mod:`.track`)
-2. ``pose``     -> ``scene.npz``   the scene record: camera-frame pose and root, 2D keypoints (:mod:`.pose_fit`);
+2. ``pose``     -> ``scene.npz``   the scene record: camera-frame pose and root, 2D keypoints (:mod:`.pose_fit`),
+                                   and the camera's frame-to-frame motion measured on the static ground
+                                   (:mod:`.camera_motion`; ``camera_motion.enabled=false``: none, as in GLAMR);
                                    ``scene=<file>`` brings your own instead (any estimator, same format)
 3. ``optimize`` -> ``result.npz``  infiller + trajectory predictor + global optimization (:mod:`glamr.optim`)
 4. ``export``   -> ``bvh/person<k>.bvh``, ``overlay.mp4``, ``world_view.png``, ``world_view.mp4``,
@@ -137,6 +139,34 @@ def _check_length(video: Path, info: Any, window: int) -> None:
                         f"one window of the motion infiller ({window} frames); use a longer clip")
 
 
+def _with_camera_motion(scene: Any, video: Path, body: Any, cfg: Any) -> Any:
+    """``scene`` with the camera's frame-to-frame motion measured on the static ground
+    (:mod:`.camera_motion`), unless ``camera_motion.enabled=false`` (then without any) or the scene record
+    already carries one (e.g. from your own SLAM)."""
+    c = _plain(cfg.camera_motion)
+    if not c.get("enabled", True):
+        return dataclasses.replace(scene, cam_rel=None, cam_rel_w=None)
+    if scene.cam_rel is not None:
+        print(f"    camera motion from the scene record ({int((scene.cam_rel_w > 0).sum())} of "
+              f"{len(scene.cam_rel_w)} frame steps)")
+        return scene
+    from .camera_motion import estimate_camera_motion
+    from .frames import iter_frames
+
+    t0 = time.perf_counter()
+    try:
+        cm = estimate_camera_motion(iter_frames(video), scene, body, c, progress=bool(cfg.progress))
+    except ValueError as e:  # nobody visible: nothing to find the ground from
+        log.warning("%s: no camera motion measured (%s)", video.name, e)
+        return scene
+    n, m = int((cm.weight > 0).sum()), len(cm.weight)
+    print(f"    camera motion from the ground in {time.perf_counter() - t0:.1f} s: {n} of {m} frame steps "
+          f"measured, camera path {cm.path_length:.1f} m" + ("" if n else " (none: GLAMR's cameras from the people)"))
+    if not n:
+        return scene
+    return dataclasses.replace(scene, cam_rel=cm.rel, cam_rel_w=cm.weight)
+
+
 def _capture_fps(cfg: Any, stream_fps: float) -> float:
     """The clip's time base: ``capture_fps`` when set (slow-motion footage), else the stream's frame rate."""
     if cfg.capture_fps is None:
@@ -197,8 +227,9 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             _check_scene_matches(scene, info, src)
             if cfg.capture_fps is not None:
                 scene = dataclasses.replace(scene, fps=fps)
-            sig_pose = _sig("scene", _file_sig(src), fps)
+            sig_pose = _sig("scene", _file_sig(src), fps, _plain(cfg.camera_motion))
             print(f"==> 1-2/4 scene record from {src} ({len(scene.persons)} people)")
+            scene = _with_camera_motion(scene, video, body, cfg)
         else:
             sig_track = _sig(_file_sig(video), _plain(cfg.track))
             t0 = time.perf_counter()
@@ -216,7 +247,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             if not ts.tracks:
                 raise UserError(f"{video}: no person found in {info.num_frames} frames (HOG + MediaPipe); a person "
                                 f"must be seen whole for at least {cfg.track.min_visible_frames} frames")
-            sig_pose = _sig(sig_track, _plain(cfg.pose), _plain(cfg.body), K.tolist(), fps)
+            sig_pose = _sig(sig_track, _plain(cfg.pose), _plain(cfg.body), K.tolist(), fps,
+                            _plain(cfg.camera_motion))
             t0 = time.perf_counter()
             if stages.current("pose", sig_pose, scene_path):
                 scene = load_scene(scene_path)
@@ -224,10 +256,12 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             else:
                 scene = fit_scene(dataclasses.replace(ts, fps=fps), body, K, name=video.stem or "video",
                                   cfg=_plain(cfg.pose), progress=cfg.progress)
+                timings["pose"] = time.perf_counter() - t0
+                print(f"==> 2/4 initial poses fitted in {timings['pose']:.1f} s")
+                scene = _with_camera_motion(scene, video, body, cfg)
                 save_scene(scene, scene_path)
                 stages.done("pose", sig_pose)
-                timings["pose"] = time.perf_counter() - t0
-                print(f"==> 2/4 initial poses fitted in {timings['pose']:.1f} s -> {scene_path}")
+                print(f"    -> {scene_path}")
         if cfg.scene:
             save_scene(scene, scene_path)
 

@@ -1,0 +1,120 @@
+"""Camera motion from the static ground (glamr.video.camera_motion) on rendered ground-plane videos."""
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from glamr.body import build_body_model
+from glamr.scenes.record import PersonTrack, SceneFormatError, SceneRecord, load_scene, save_scene
+from glamr.video.camera_motion import estimate_camera_motion, ground_plane
+
+pytest.importorskip("cv2")
+
+W, H, FOCAL, HEIGHT = 320, 240, 300.0, 1.5
+K = np.array([[FOCAL, 0, W / 2], [0, FOCAL, H / 2], [0, 0, 1.0]])
+BOX = np.array([140.0, 40.0, 180.0, 150.0])
+
+
+def _standing_person(body, F: int) -> PersonTrack:
+    """A person standing 6 m in front of a level camera, feet on the floor 1.5 m below it, in every frame."""
+    ro = np.array([math.pi, 0.0, 0.0])  # body y (up) -> camera -y (up)
+    with torch.no_grad():
+        j = body(torch.zeros(1, 23, 3), global_orient=torch.as_tensor(ro, dtype=torch.float32)[None]).joints[0]
+    toes_y = float(j[[10, 11], 1].max())  # camera y is down: the lowest toe has the largest y
+    trans = np.array([0.0, HEIGHT - 0.03 - toes_y, 6.0])  # toes 3 cm above the floor (foot_height)
+    z = np.zeros((F, 24, 3), np.float32)
+    return PersonTrack(frames=np.arange(F), bbox=np.tile(BOX, (F, 1)), vis=np.ones(F, bool),
+                       est_body_pose=np.zeros((F, 23, 3), np.float32), est_root_orient=np.tile(ro, (F, 1)),
+                       est_trans=np.tile(trans, (F, 1)), est_betas=np.zeros(0, np.float32), kp2d=z)
+
+
+def _scene(body, F: int) -> SceneRecord:
+    return SceneRecord(name="ground", fps=30.0, image_size=np.array([W, H]), K=K, num_frames=F,
+                       persons=[_standing_person(body, F)]).validate()
+
+
+def _cameras(F: int, step: float = 0.05, yaw_deg: float = 0.5) -> np.ndarray:
+    """Camera -> world ``(F, 4, 4)``: forward along its optical axis, turning about its (vertical) y axis;
+    the world is camera 0's frame, so the floor is y = HEIGHT in every camera."""
+    C = np.tile(np.eye(4), (F, 1, 1))
+    for t in range(1, F):
+        a = math.radians(yaw_deg)
+        R = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+        step_T = np.eye(4)
+        step_T[:3, :3], step_T[:3, 3] = R, [0.0, 0.0, step]
+        C[t] = C[t - 1] @ step_T
+    return C
+
+
+def _render(C: np.ndarray, textured: bool = True) -> list[np.ndarray]:
+    """Gray frames of a textured floor (y = HEIGHT in world) seen by the cameras ``C``; grey sky."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    res = 0.01  # m per texture pixel, the floor x in [-10, 10], z in [-2, 18]
+    tex = rng.random((2000, 2000)).astype(np.float32)
+    tex = cv2.GaussianBlur(tex, (0, 0), 2.0)
+    tex = cv2.normalize(tex, None, 0, 255, cv2.NORM_MINMAX) if textured else np.full_like(tex, 128.0)
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    r = np.stack([(u - W / 2) / FOCAL, (v - H / 2) / FOCAL, np.ones_like(u)], -1)
+    frames = []
+    for c in C:
+        rw = r @ c[:3, :3].T  # ray directions in the world
+        down = rw[..., 1] > 1e-6
+        lam = np.where(down, (HEIGHT - c[1, 3]) / np.where(down, rw[..., 1], 1.0), -1.0)
+        X = c[:3, 3] + lam[..., None] * rw
+        mx = ((X[..., 0] + 10.0) / res).astype(np.float32)
+        my = ((X[..., 2] + 2.0) / res).astype(np.float32)
+        img = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderValue=128.0)
+        img[~(lam > 0) | (lam * r[..., 2] > 30)] = 128.0
+        frames.append(img.astype(np.uint8))
+    return frames
+
+
+def test_ground_plane_from_the_feet():
+    body = build_body_model(None)
+    up, height, seen = ground_plane(_scene(body, 5), body)
+    assert np.allclose(up, [0.0, -1.0, 0.0], atol=1e-4) and seen.all()
+    assert np.allclose(height, -HEIGHT, atol=0.01)  # up . X = -1.5 on a floor 1.5 m below the camera
+
+
+def test_camera_motion_from_a_rendered_floor_is_metric():
+    body = build_body_model(None)
+    F = 8
+    C = _cameras(F)
+    cm = estimate_camera_motion(iter(_render(C)), _scene(body, F), body)
+    assert cm.rel.shape == (F - 1, 4, 4) and (cm.weight == 1).all() and (cm.inliers >= 30).all()
+    true = np.linalg.inv(C[1:]) @ C[:-1]  # T_{c_{t+1} <- c_t}
+    assert np.abs(cm.rel[:, :3, 3] - true[:, :3, 3]).max() < 0.01  # 1 cm of a 5 cm step (yaw and sideways
+    # motion trade off over a floor); the path's length -- the metric scale -- within 6 %
+    cos = np.clip((np.einsum("tij,tij->t", cm.rel[:, :3, :3], true[:, :3, :3]) - 1) / 2, -1, 1)
+    assert np.degrees(np.arccos(cos)).max() < 0.1
+    assert cm.path_length == pytest.approx(0.05 * (F - 1), rel=0.06)
+
+
+def test_a_textureless_floor_measures_nothing():
+    body = build_body_model(None)
+    F = 4
+    cm = estimate_camera_motion(iter(_render(_cameras(F), textured=False)), _scene(body, F), body)
+    assert (cm.weight == 0).all() and cm.path_length == 0.0
+    assert np.allclose(cm.rel, np.eye(4))
+
+
+def test_scene_record_carries_measured_camera_motion(tmp_path):
+    body = build_body_model(None)
+    F = 4
+    rel = np.tile(np.eye(4, dtype=np.float32), (F - 1, 1, 1))
+    rel[:, 2, 3] = -0.05
+    scene = _scene(body, F)
+    scene.cam_rel, scene.cam_rel_w = rel, np.array([1.0, 0.0, 1.0], np.float32)
+    back = load_scene(save_scene(scene, tmp_path / "s.npz"))
+    assert np.allclose(back.cam_rel, rel) and np.allclose(back.cam_rel_w, [1, 0, 1])
+    assert load_scene(save_scene(_scene(body, F), tmp_path / "none.npz")).cam_rel is None
+    bad = _scene(body, F)
+    bad.cam_rel = rel
+    with pytest.raises(SceneFormatError, match="cam_rel_w"):
+        bad.validate()
+    bad.cam_rel_w = np.ones(F, np.float32)  # one weight too many
+    with pytest.raises(SceneFormatError, match="cam_rel_w"):
+        bad.validate()
