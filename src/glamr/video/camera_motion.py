@@ -131,11 +131,17 @@ def _lift(pts: np.ndarray, K_inv: np.ndarray, up: np.ndarray, height: float) -> 
     return lam[:, None] * r, lam
 
 
-def _ground_mask(shape: tuple[int, int], K_inv: np.ndarray, up: np.ndarray, height: float, max_depth: float,
-                 boxes: np.ndarray, margin: float) -> np.ndarray:
+def _pixel_rays(shape: tuple[int, int], K_inv: np.ndarray) -> np.ndarray:
+    """Viewing rays ``(H * W, 3)`` (z = 1) of every pixel, row-major."""
     H, W = shape
     v, u = np.mgrid[0:H, 0:W]
-    r = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3).astype(np.float64) @ K_inv.T
+    return np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3).astype(np.float64) @ K_inv.T
+
+
+def _ground_mask(shape: tuple[int, int], rays: np.ndarray, up: np.ndarray, height: float, max_depth: float,
+                 boxes: np.ndarray, margin: float) -> np.ndarray:
+    H, W = shape
+    r = rays
     denom = r @ up
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = np.where(np.abs(denom) > 1e-9, height / denom, -1.0) * r[:, 2]
@@ -201,7 +207,7 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
 
         bar = tqdm(total=max(F - 1, 0), desc="camera motion", leave=False, dynamic_ncols=True)
     prev = None
-    mask = None
+    mask = rays = None
     t = -1
     try:
         for t, frame in enumerate(frames):
@@ -230,7 +236,9 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
                     bar.update(1)
             prev = cur
             if t < F - 1:
-                mask = _ground_mask(cur.shape, K_inv, up, height[t], float(c["max_depth"]), boxes[t],
+                if rays is None:
+                    rays = _pixel_rays(cur.shape, K_inv)
+                mask = _ground_mask(cur.shape, rays, up, height[t], float(c["max_depth"]), boxes[t],
                                     float(c["box_margin"]))
     finally:
         if bar is not None:
