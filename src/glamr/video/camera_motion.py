@@ -12,7 +12,7 @@ from the ground around the people and hands it to the optimization (``L_vo``, :m
 2. **Ground points** (:func:`estimate_camera_motion`): corners (Shi-Tomasi) below the horizon, nearer than
    ``max_depth`` and outside every person's box, tracked to the next frame by pyramidal Lucas-Kanade with a
    forward-backward check, and lifted onto the plane of each frame.
-3. **Rigid motion** ``X_{t+1} = R X_t + t`` of the lifted points by RANSAC over 3-point Kabsch fits and a
+3. **Rigid motion** ``X_{t+1} = R X_t + t`` of the lifted points by RANSAC over 3-point rigid fits and a
    least-squares refit on the inliers. A frame pair with fewer than ``min_inliers`` inliers gets weight 0
    (no measurement) -- plain walls, a textureless floor, a crowd.
 
@@ -34,7 +34,7 @@ from .config import CameraMotionConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CameraMotion", "ground_plane", "estimate_camera_motion", "kabsch", "DEFAULT_CAMERA_MOTION_CFG"]
+__all__ = ["CameraMotion", "ground_plane", "estimate_camera_motion", "DEFAULT_CAMERA_MOTION_CFG"]
 
 #: the defaults of ``camera_motion.*`` in conf/video.yaml
 DEFAULT_CAMERA_MOTION_CFG: dict[str, Any] = asdict(CameraMotionConfig())
@@ -114,15 +114,6 @@ def ground_plane(scene: SceneRecord, body: BodyModel, foot_height: float = 0.03,
     return up, h, seen
 
 
-def kabsch(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares rigid ``(R, t)`` with ``B ~ R A + t`` for point sets ``(N, 3)``."""
-    ca, cb = A.mean(0), B.mean(0)
-    U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return R, cb - R @ ca
-
-
 def _lift(pts: np.ndarray, K_inv: np.ndarray, up: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
     """Pixels ``(N, 2)`` -> points on the plane ``up . X = height`` ``(N, 3)`` and their ray parameter."""
     r = np.c_[pts, np.ones(len(pts))] @ K_inv.T
@@ -171,16 +162,22 @@ def _gray(frame: np.ndarray) -> np.ndarray:
 
 def _rigid_ransac(A: np.ndarray, B: np.ndarray, rng: np.random.Generator, iters: int, tol: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    best = np.zeros(len(A), bool)
-    for _ in range(iters):
-        i = rng.choice(len(A), 3, replace=False)
-        R, t = kabsch(A[i], B[i])
-        err = np.linalg.norm(A @ R.T + t - B, axis=1) / np.maximum(A[:, 2], 1.0)
-        inl = err < tol
-        if inl.sum() > best.sum():
-            best = inl
-    R, t = kabsch(A[best], B[best]) if best.sum() >= 3 else (np.eye(3), np.zeros(3))
-    return R, t, best
+    """Rigid ``(R, t)`` with ``B ~ R A + t`` (points ``(N, 3)``) by RANSAC over 3-point samples, every
+    hypothesis fitted at once (:func:`glamr.eval.alignment.similarity_transform`), refitted on the inliers."""
+    import torch
+
+    from ..eval.alignment import similarity_transform
+
+    idx = np.stack([rng.choice(len(A), 3, replace=False) for _ in range(iters)])  # (iters, 3)
+    At, Bt = torch.as_tensor(A), torch.as_tensor(B)
+    R, t, _ = similarity_transform(At[idx], Bt[idx], scale=False)  # (iters, 3, 3), (iters, 3)
+    err = (torch.einsum("hij,nj->hni", R, At) + t[:, None] - Bt).norm(dim=-1) / At[:, 2].clamp(min=1.0)
+    counts = (err < tol).sum(-1)
+    best = (err[int(counts.argmax())] < tol).numpy()
+    if best.sum() < 3:
+        return np.eye(3), np.zeros(3), best
+    R1, t1, _ = similarity_transform(At[best], Bt[best], scale=False)
+    return R1.numpy(), t1.numpy(), best
 
 
 def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, body: BodyModel,
