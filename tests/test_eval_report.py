@@ -86,7 +86,7 @@ def test_result_validation_and_missing_results(setup):
 
 
 def test_relative_translation_split_by_visibility(setup):
-    """``Rel. trans. (vis)`` counts only frames where both people are visible."""
+    """``Rel. trans. (vis)`` counts only frames where both people are visible, ``(occ)`` the others."""
     import copy
     import dataclasses
 
@@ -107,4 +107,5 @@ def test_relative_translation_split_by_visibility(setup):
     both = a.vis[half:].sum()
     assert _value(m["Rel. trans. (vis)"]) == pytest.approx(0.0, abs=1e-5)
     assert _value(m["Rel. trans."]) == pytest.approx(half / len(a.frames), abs=1e-3)
+    assert _value(m["Rel. trans. (occ)"]) == pytest.approx(1.0, abs=1e-4)  # b's 1 m offset, only where unseen
     assert both > 0

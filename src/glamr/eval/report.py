@@ -5,7 +5,8 @@ Metric groups (the dataset config's ``metrics`` list picks them):
   joints (the method's ``T_w2c`` applied to its world joints vs the GT camera applied to GT joints);
 - ``global``: G-MPJPE (and G-PVE when the result has vertices and the body model has a mesh);
 - ``wham``: W-MPJPE100, WA-MPJPE100, RTE, jitter, foot sliding (world joints);
-- ``relative``: relative translation / rotation error between every pair of people;
+- ``relative``: relative translation / rotation error between every pair of people, the translation also on
+  the frames where both are visible (``(vis)``) and where one or both are unseen (``(occ)``);
 - ``camera_traj``: camera ATE and rotation error;
 - ``best_of_n``: best-of-N occluded-frame PA-MPJPE (results with ``samples_joints``).
 Values are means over frames (over sequences for RTE, over people for best-of-N) pooled across sequences.
@@ -37,6 +38,7 @@ _UNITS = {
     "MPJPE": "mm", "MPJPE (vis)": "mm", "MPJPE (occ)": "mm", "PA-MPJPE": "mm", "PA-MPJPE (vis)": "mm",
     "PA-MPJPE (occ)": "mm", "Accel": "mm/f²", "G-MPJPE": "mm", "G-PVE": "mm", "W-MPJPE100": "mm",
     "WA-MPJPE100": "mm", "RTE": "%", "Jitter": "m/s³", "Foot sliding": "mm", "Rel. trans.": "m", "Rel. trans. (vis)": "m",
+    "Rel. trans. (occ)": "m",
     "Rel. rot.": "deg", "Cam ATE": "m", "Cam rot.": "deg", "Best-of-N PA-MPJPE (occ)": "mm",
 }
 
@@ -70,6 +72,7 @@ def metric_set(groups, eval_cfg: Any = None, fps: float = 30.0, joints: tuple[in
         out["Rel. trans."] = M.RelativeTranslationError()
         out["Rel. rot."] = M.RelativeRotationError()
         out["Rel. trans. (vis)"] = M.RelativeTranslationError()  # frames where both people are visible
+        out["Rel. trans. (occ)"] = M.RelativeTranslationError()  # frames where one or both are unseen
     if "camera_traj" in groups:
         out["Cam ATE"] = M.CameraATE()
         out["Cam rot."] = M.CameraRotationError()
@@ -149,9 +152,10 @@ def evaluate_sequence(scene: Any, result: Any, mset: dict[str, M.MeanMetric], bo
                 mset["Rel. trans."].update(pa, pb, ga, gb)
                 mset["Rel. rot."].update(pa, pb, ga, gb)
                 both = people[a][5][ia] & people[b][5][ib]
-                if both.any():
-                    sel = lambda x: (x[0][both], x[1][both])  # noqa: E731
-                    mset["Rel. trans. (vis)"].update(sel(pa), sel(pb), sel(ga), sel(gb))
+                for key, sub in (("Rel. trans. (vis)", both), ("Rel. trans. (occ)", ~both)):
+                    if sub.any():
+                        sel = lambda x, m=sub: (x[0][m], x[1][m])  # noqa: E731
+                        mset[key].update(sel(pa), sel(pb), sel(ga), sel(gb))
     if has("Cam ATE") and T_gt is not None:
         mset["Cam ATE"].update(T_pred, T_gt)
         mset["Cam rot."].update(T_pred, T_gt)
