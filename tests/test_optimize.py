@@ -379,3 +379,31 @@ def test_measured_camera_motion_moves_a_lone_person_off_a_wrong_prediction(measu
         assert res.losses["main"]["vo"][-1] > 0
     else:
         assert walked < 0.5 * true and heading > 15.0
+
+
+@pytest.mark.parametrize("place_step_scale", [1.0, 0.05])
+def test_a_misplaced_person_is_moved_as_a_whole(place_step_scale):
+    """The prediction is right but placed 1 m off (its first-frame dx, the person's position in the world):
+    with the cameras known, the fit moves the whole trajectory back. With the first frame's step scaled
+    down like a velocity (0.05, the old behaviour) it can only bend the trajectory towards the data."""
+    import dataclasses
+
+    from glamr.optim.pipeline import fit_settings
+
+    F = 60
+    w = _following_camera_world(F)
+    psi_hat = w["psi"].clone()
+    psi_hat[:, 0, 0] += 1.0
+    vis = torch.ones(1, F, dtype=torch.bool)
+    x = FitInputs(K=w["K"], exists=vis, vis=vis, psi_hat=psi_hat, body_joints=w["bj"], j0=torch.zeros(1, 3),
+                  kp2d=w["kp"], est_c_pelvis=w["c_pelvis"], est_c_R=w["c_R"], T_c2w_init=w["T_c2w"])
+    stages, kwargs, _ = fit_settings(OmegaConf.load(REPO / "conf/optim/default.yaml"))
+    assert kwargs["place_step_scale"] == 1.0  # the default
+    stages = [dataclasses.replace(st, vars=("traj",), solo_vars=None) for st in stages]  # cameras held
+    kwargs["place_step_scale"] = place_step_scale
+    res = GlobalFitter(x, progress=False, **kwargs).run(stages)
+    err = (res.trans[0] - w["trans"][0]).norm(dim=-1)
+    if place_step_scale == 1.0:
+        assert float(err.max()) < 0.1 and float(err.mean()) < 0.03  # 8 cm at the start, 8 mm on average
+    else:
+        assert float(err[0]) > 0.5 and float(err.mean()) > 0.1  # 0.92 m at the start, 0.25 m on average

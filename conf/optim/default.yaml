@@ -12,6 +12,10 @@ defaults:
 name: default
 psi_weights: [3.0, 10.0, 10000.0, 5.0, 10000.0]
 psi_step_scale: [0.05, 0.05, 1.0, 0.02, 1.0]
+# the step scale of each track's first (dx, dy, dphi), the person's position and heading in the world: not
+# summed, so not scaled down (was 0.05 / 0.02 like the velocities: 30 val scenes G-MPJPE 1294 -> 1192 mm,
+# Rel. trans. (vis) 0.70 -> 0.63 m; multi-person test scenes 1705 -> 1621 mm, 1.20 -> 1.13 m)
+place_step_scale: 1.0
 robust_sigma: 100.0
 cam_smooth_order: 1
 traj_rot_weight: 1.0

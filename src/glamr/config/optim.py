@@ -40,6 +40,9 @@ class OptimConfig:
     psi_weights: List[float] = field(default_factory=lambda: [3.0, 10.0, 10000.0, 5.0, 10000.0])
     # Adam step scale of the trajectory offsets per component, relative to the stage lr
     psi_step_scale: List[float] = field(default_factory=lambda: [0.05, 0.05, 1.0, 0.02, 1.0])
+    # the same for each track's first-frame (dx, dy, dphi): the person's placement (position, heading) in the
+    # world, which nothing sums, so it moves like a position
+    place_step_scale: float = 1.0
     robust_sigma: float = 100.0  # pixels, Geman-McClure scale of the reprojection term
     cam_smooth_order: int = 1  # 1: penalise camera velocity, 2: acceleration
     traj_rot_weight: float = 1.0  # rotation vs translation inside L_traj

@@ -143,6 +143,7 @@ class GlobalFitter:
         traj_depth_weight: float = 1.0,
         traj_relative: bool = False,
         psi_step_scale: Iterable[float] = PSI_STEP_SCALE,
+        place_step_scale: float = 1.0,
         progress: bool = True,
     ) -> None:
         self.x = inputs
@@ -155,9 +156,17 @@ class GlobalFitter:
         self.progress = progress
         dtype = inputs.psi_hat.dtype
         # d_psi = theta * scale: Adam moves every theta by ~lr per step, and dx, dy, dphi are summed over
-        # time, so their steps are scaled down to keep the accumulated trajectory change per step bounded
+        # time, so their steps are scaled down to keep the accumulated trajectory change per step bounded.
+        # A track's first (dx, dy, dphi) is not a step but where the person is and faces in the world (the
+        # padding before it sums to the origin); scaled down like a velocity, a person could be moved as a
+        # whole by only ~0.1 m in the default schedule, and the fit bent the trajectory instead.
         sc = tuple(float(v) for v in psi_step_scale)
-        self.psi_scale = inputs.psi_hat.new_tensor([sc[0], sc[1], sc[2], sc[3]] + [sc[4]] * 6)
+        base = inputs.psi_hat.new_tensor([sc[0], sc[1], sc[2], sc[3]] + [sc[4]] * 6)
+        self.psi_scale = base.expand_as(inputs.psi_hat).clone()
+        ex = inputs.exists
+        start = ex & ~torch.cat([torch.zeros_like(ex[:, :1]), ex[:, :-1]], dim=1)  # (P, F) first frames
+        for d in (0, 1, 3):
+            self.psi_scale[..., d][start] = float(place_step_scale)
         if inputs.psi_init is None:
             self.d_psi = torch.zeros_like(inputs.psi_hat, requires_grad=True)
         else:

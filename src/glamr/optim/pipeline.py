@@ -508,7 +508,8 @@ def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, A
                   cam_smooth_order=int(c["cam_smooth_order"]), traj_rot_weight=float(c["traj_rot_weight"]),
                   traj_depth_weight=float(c.get("traj_depth_weight", 1.0)),
                   traj_relative=bool(c.get("traj_relative", False)),
-                  psi_step_scale=list(c["psi_step_scale"]))
+                  psi_step_scale=list(c["psi_step_scale"]),
+                  place_step_scale=float(c.get("place_step_scale", 1.0)))
     for key in ("pose_smooth_sigma", "root_smooth_sigma", "observed_root_sigma"):
         if float(c.get(key) or 0.0) < 0:
             raise ValueError(f"optim.{key}={c[key]}: a smoothing width in frames must be >= 0 (0: off)")
