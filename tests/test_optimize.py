@@ -302,6 +302,34 @@ def test_observed_root_follows_the_camera_on_visible_frames_and_fades_in_gaps():
     assert err(smooth) < 0.6 * err(raw)
 
 
+def test_observed_root_interpolates_across_a_gap_between_two_sightings():
+    """``gaps="interpolate"``: inside a gap the correction turns geodesically from the one seen before the gap
+    to the one seen after it; after the last sighting it fades as before."""
+    import roma
+
+    from glamr.optim.pipeline import observed_root
+
+    T = 30
+    root_R = torch.eye(3, dtype=torch.float64).repeat(T, 1, 1)
+    T_c2w = torch.eye(4, dtype=torch.float64).repeat(T, 1, 1)
+    yaw = lambda a: roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, a], dtype=torch.float64))  # noqa: E731
+    c_R = torch.stack([yaw(0.2) if t < 10 else yaw(0.6) for t in range(T)])
+    vis = torch.zeros(T, dtype=torch.bool)
+    vis[:10] = True
+    vis[20:25] = True  # seen on 0-9 and 20-24, a gap 10-19 between, unseen after 24
+    out = observed_root(root_R, T_c2w, c_R, vis, fade_frames=5.0, gaps="interpolate")
+    angle = roma.rotmat_to_rotvec(out)[:, 2]
+    assert torch.allclose(angle[:10], torch.full((10,), 0.2, dtype=torch.float64), atol=1e-9)
+    assert torch.allclose(angle[10:20], 0.2 + 0.4 * (torch.arange(10, 20, dtype=torch.float64) - 9) / 11, atol=1e-9)
+    assert torch.isclose(angle[27], torch.tensor(0.6 * math.exp(-3 / 5.0), dtype=torch.float64), atol=1e-9)
+    faded = roma.rotmat_to_rotvec(observed_root(root_R, T_c2w, c_R, vis, fade_frames=5.0))[:, 2]
+    # fade: each half of the gap fades from its own side, with a jump in the middle (0.07 -> 0.22 rad)
+    assert torch.isclose(faded[14], torch.tensor(0.2 * math.exp(-1.0), dtype=torch.float64), atol=1e-9)
+    assert torch.isclose(faded[15], torch.tensor(0.6 * math.exp(-1.0), dtype=torch.float64), atol=1e-9)
+    with pytest.raises(ValueError, match="gaps"):
+        observed_root(root_R, T_c2w, c_R, vis, gaps="hold")
+
+
 @pytest.mark.parametrize("override,key", [("optim.observed_root_fade=-3", "optim.observed_root_fade"),
                                           ("optim.root_smooth_sigma=-1", "optim.root_smooth_sigma")])
 def test_bad_smoothing_settings_are_one_line(override, key):

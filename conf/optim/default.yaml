@@ -42,6 +42,10 @@ root_smooth_sigma: 2.0
 # observed_root_sigma frames.
 observed_root_fade: 15.0
 observed_root_sigma: 0.0
+# between two sightings of a person: fade each side's correction (fade), or turn from one to the other
+# (interpolate). Multi-person test scenes: Rel. trans. 8.00 -> 7.71 m (unseen-frames part), G-MPJPE
+# 1621 -> 1644 mm; not the default
+observed_root_gaps: fade
 # vo: the cameras' frame-to-frame motion against a measured one, where the scene record has it (python demo.py
 # measures it on the video's static ground, glamr.video.camera_motion; synthetic scenes and the datasets have
 # none, so there it does nothing). With it the trajectories start from where the measured cameras see the

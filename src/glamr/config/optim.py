@@ -53,6 +53,7 @@ class OptimConfig:
     root_smooth_sigma: float = 2.0  # frames; the same for the estimated camera-frame root orientation
     observed_root_fade: Optional[float] = 15.0  # visible frames' world root from camera and R~ (None: off)
     observed_root_sigma: float = 0.0  # frames; smoothing of that correction
+    observed_root_gaps: str = "fade"  # between two visible frames: fade | interpolate the two corrections
     stages: List[StageConfig] = field(default_factory=list)
 
 

@@ -161,14 +161,16 @@ def predict_at_fps(traj_pred: Any, body_pose: torch.Tensor, betas: torch.Tensor,
 
 
 def observed_root(root_R: torch.Tensor, T_c2w: torch.Tensor, c_R: torch.Tensor, vis: torch.Tensor,
-                  fade_frames: float = 15.0, sigma: float = 0.0) -> torch.Tensor:
+                  fade_frames: float = 15.0, sigma: float = 0.0, gaps: str = "fade") -> torch.Tensor:
     """World root orientations ``(T, 3, 3)`` that agree with what the camera saw.
 
     On visible frames the trajectory's ``root_R`` is turned by the correction that makes it the camera's
     orientation applied to the estimator's camera-frame root (``T_c2w @ c_R``), the correction smoothed over
     the visible frames by a Gaussian of ``sigma`` frames (0: exactly ``T_c2w @ c_R``; smoothing keeps the
     estimator's frame-to-frame noise out); elsewhere by the correction of the nearest visible frame, faded
-    towards none with ``exp(-distance / fade_frames)`` (no jump where a person disappears). The trajectory's
+    towards none with ``exp(-distance / fade_frames)`` (no jump where a person disappears); with
+    ``gaps="interpolate"``, frames between two visible ones take the geodesic interpolation of the two
+    corrections instead (the error is known at both ends of the gap). The trajectory's
     orientation comes through the predicted egocentric rotation, which the regulariser holds tightly to the
     predictor and so cannot follow the per-frame pelvis orientation that the estimator measures.
     """
@@ -185,6 +187,16 @@ def observed_root(root_R: torch.Tensor, T_c2w: torch.Tensor, c_R: torch.Tensor, 
     nearest = iv[(t[:, None] - iv[None]).abs().argmin(-1)]
     w = torch.exp(-(t - nearest).abs().to(root_R.dtype) / max(float(fade_frames), 1e-6))
     corr = roma.rotvec_to_rotmat(delta[nearest] * w[:, None])
+    if gaps == "interpolate" and iv.numel() > 1:
+        pos = torch.searchsorted(iv, t, right=True)  # first visible frame after t
+        inner = (pos > 0) & (pos < iv.numel()) & ~vis
+        a, b = iv[(pos - 1).clamp(min=0)][inner], iv[pos.clamp(max=iv.numel() - 1)][inner]
+        Ca, Cb = roma.rotvec_to_rotmat(delta[a]), roma.rotvec_to_rotmat(delta[b])
+        u = ((t[inner] - a) / (b - a)).to(root_R.dtype)[:, None]
+        corr = corr.clone()
+        corr[inner] = Ca @ roma.rotvec_to_rotmat(u * roma.rotmat_to_rotvec(Ca.transpose(-1, -2) @ Cb))
+    elif gaps not in ("fade", "interpolate"):
+        raise ValueError(f"observed_root gaps={gaps!r}: choose fade or interpolate")
     return corr @ root_R
 
 
@@ -347,6 +359,7 @@ def optimize_scene(
     root_smooth_sigma: float = 0.0,
     observed_root_fade: float | None = None,
     observed_root_sigma: float = 0.0,
+    observed_root_gaps: str = "fade",
 ) -> tuple[ResultRecord, dict[str, Any]]:
     """Run one method on one scene; returns the result record and an info dict (losses, timings, notes).
 
@@ -357,7 +370,8 @@ def optimize_scene(
     estimated camera-frame root orientation R~ (used by Eq. 1 and Ltraj). ``observed_root_fade``: after the
     optimization, visible frames take their world root orientation from the camera and R~
     (:func:`observed_root`, fading over this many frames into the gaps, the correction smoothed over
-    ``observed_root_sigma`` frames); None keeps the trajectory's.
+    ``observed_root_sigma`` frames; ``observed_root_gaps="interpolate"``: interpolated across gaps between
+    visible frames instead); None keeps the trajectory's.
     """
     t0 = time.perf_counter()
     F = int(scene.num_frames)
@@ -432,7 +446,8 @@ def optimize_scene(
                 for k, pp in enumerate(preps):
                     f = torch.as_tensor(pp.frames)
                     R = observed_root(res.root_R[k, f], T_c2w_fit[f], pad["c_R"][k, f], pad["vis"][k, f],
-                                      float(observed_root_fade), float(observed_root_sigma))
+                                      float(observed_root_fade), float(observed_root_sigma),
+                                      gaps=observed_root_gaps)
                     pelvis = res.joints[k, f, 0]
                     res.joints[k, f] = torch.einsum("fij,fkj->fki", R, pad["body_joints"][k, f]) + pelvis[:, None]
                     res.root_R[k, f] = R
@@ -496,7 +511,7 @@ def method_table(methods_cfg: Mapping[str, Any]) -> dict[str, MethodSpec]:
 def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, Any], dict[str, Any]]:
     """(stages, GlobalFitter keyword arguments, :func:`optimize_scene` keyword arguments) from an ``optim``
     config (the scene arguments: ``camera_gaps``, ``pose_smooth_sigma``, ``root_smooth_sigma``,
-    ``observed_root_fade``, ``observed_root_sigma``).
+    ``observed_root_fade``, ``observed_root_sigma``, ``observed_root_gaps``).
 
     ``ValueError`` names a bad stage key.
     """
@@ -520,5 +535,8 @@ def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, A
                         root_smooth_sigma=float(c.get("root_smooth_sigma", 0.0)),
                         observed_root_fade=None if c.get("observed_root_fade") is None
                         else float(c["observed_root_fade"]),
-                        observed_root_sigma=float(c.get("observed_root_sigma", 0.0)))
+                        observed_root_sigma=float(c.get("observed_root_sigma", 0.0)),
+                        observed_root_gaps=str(c.get("observed_root_gaps", "fade")))
+    if scene_kwargs["observed_root_gaps"] not in ("fade", "interpolate"):
+        raise ValueError(f"optim.observed_root_gaps={scene_kwargs['observed_root_gaps']}: choose fade or interpolate")
     return stages, kwargs, scene_kwargs
