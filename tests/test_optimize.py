@@ -331,7 +331,8 @@ def test_observed_root_interpolates_across_a_gap_between_two_sightings():
 
 
 @pytest.mark.parametrize("override,key", [("optim.observed_root_fade=-3", "optim.observed_root_fade"),
-                                          ("optim.root_smooth_sigma=-1", "optim.root_smooth_sigma")])
+                                          ("optim.root_smooth_sigma=-1", "optim.root_smooth_sigma"),
+                                          ("optim.observed_root_gaps=hold", "optim.observed_root_gaps")])
 def test_bad_smoothing_settings_are_one_line(override, key):
     from glamr.optim.pipeline import fit_settings
 

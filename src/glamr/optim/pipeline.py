@@ -160,6 +160,10 @@ def predict_at_fps(traj_pred: Any, body_pose: torch.Tensor, betas: torch.Tensor,
     return global_to_ego(trans, R).to(psi30.dtype)
 
 
+#: how :func:`observed_root` fills the frames between two sightings (``optim.observed_root_gaps``)
+OBSERVED_ROOT_GAPS = ("fade", "interpolate")
+
+
 def observed_root(root_R: torch.Tensor, T_c2w: torch.Tensor, c_R: torch.Tensor, vis: torch.Tensor,
                   fade_frames: float = 15.0, sigma: float = 0.0, gaps: str = "fade") -> torch.Tensor:
     """World root orientations ``(T, 3, 3)`` that agree with what the camera saw.
@@ -174,6 +178,8 @@ def observed_root(root_R: torch.Tensor, T_c2w: torch.Tensor, c_R: torch.Tensor, 
     orientation comes through the predicted egocentric rotation, which the regulariser holds tightly to the
     predictor and so cannot follow the per-frame pelvis orientation that the estimator measures.
     """
+    if gaps not in OBSERVED_ROOT_GAPS:
+        raise ValueError(f"observed_root gaps={gaps!r}: choose one of {list(OBSERVED_ROOT_GAPS)}")
     vis = vis.bool()
     if not bool(vis.any()):
         return root_R
@@ -195,8 +201,6 @@ def observed_root(root_R: torch.Tensor, T_c2w: torch.Tensor, c_R: torch.Tensor, 
         u = ((t[inner] - a) / (b - a)).to(root_R.dtype)[:, None]
         corr = corr.clone()
         corr[inner] = Ca @ roma.rotvec_to_rotmat(u * roma.rotmat_to_rotvec(Ca.transpose(-1, -2) @ Cb))
-    elif gaps not in ("fade", "interpolate"):
-        raise ValueError(f"observed_root gaps={gaps!r}: choose fade or interpolate")
     return corr @ root_R
 
 
@@ -537,6 +541,7 @@ def fit_settings(optim_cfg: Mapping[str, Any]) -> tuple[list[Stage], dict[str, A
                         else float(c["observed_root_fade"]),
                         observed_root_sigma=float(c.get("observed_root_sigma", 0.0)),
                         observed_root_gaps=str(c.get("observed_root_gaps", "fade")))
-    if scene_kwargs["observed_root_gaps"] not in ("fade", "interpolate"):
-        raise ValueError(f"optim.observed_root_gaps={scene_kwargs['observed_root_gaps']}: choose fade or interpolate")
+    if scene_kwargs["observed_root_gaps"] not in OBSERVED_ROOT_GAPS:
+        raise ValueError(f"optim.observed_root_gaps={scene_kwargs['observed_root_gaps']}: "
+                         f"choose one of {list(OBSERVED_ROOT_GAPS)}")
     return stages, kwargs, scene_kwargs
