@@ -436,3 +436,15 @@ def test_a_misplaced_person_is_moved_as_a_whole(place_step_scale):
         assert float(err.max()) < 0.1 and float(err.mean()) < 0.03  # 8 cm at the start, 8 mm on average
     else:
         assert float(err[0]) > 0.5 and float(err.mean()) > 0.1  # 0.92 m at the start, 0.25 m on average
+
+
+def test_only_a_tracks_first_frame_steps_like_a_position():
+    """A track with a hole: the entry after the hole is a step from the frame before it, so it keeps the
+    velocity step scale; only the first existing frame takes place_step_scale."""
+    x = tiny_inputs(P=2, F=20)
+    x.exists[0, :3] = False  # person 0 starts at frame 3
+    x.exists[0, 8:11] = False  # and has a hole 8-10
+    f = GlobalFitter(x, progress=False, place_step_scale=1.0)
+    first = f.psi_scale[..., 0] == 1.0
+    assert first[0].nonzero().flatten().tolist() == [3] and first[1].nonzero().flatten().tolist() == [0]
+    assert float(f.psi_scale[0, 11, 0]) == pytest.approx(0.05) and float(f.psi_scale[0, 3, 3]) == 1.0

@@ -163,8 +163,8 @@ class GlobalFitter:
         sc = tuple(float(v) for v in psi_step_scale)
         base = inputs.psi_hat.new_tensor([sc[0], sc[1], sc[2], sc[3]] + [sc[4]] * 6)
         self.psi_scale = base.expand_as(inputs.psi_hat).clone()
-        ex = inputs.exists
-        start = ex & ~torch.cat([torch.zeros_like(ex[:, :1]), ex[:, :-1]], dim=1)  # (P, F) first frames
+        # only a track's very first frame: after a hole in a track the next entry is again a step
+        start = inputs.exists & (inputs.exists.cumsum(1) == 1)  # (P, F)
         for d in (0, 1, 3):
             self.psi_scale[..., d][start] = float(place_step_scale)
         if inputs.psi_init is None:
