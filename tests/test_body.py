@@ -93,8 +93,11 @@ def test_flip_perm_and_subsets():
         joint_subset("nope")
 
 
-def write_synthetic_smpl(path, seed=0):
-    """A file in SMPL's real .pkl layout (keys, shapes, sparse regressor), random but rigid-skinned content."""
+def write_synthetic_smpl(path, seed=0, wrap=None):
+    """A file in SMPL's real .pkl layout (keys, shapes, sparse regressor), random but rigid-skinned content.
+
+    ``wrap`` (array -> object) stores the dense arrays as other objects (the site's files: chumpy arrays).
+    """
     rng = np.random.default_rng(seed)
     V = 6890
     rest = SkeletonBodyModel().rest_joints().numpy().astype(np.float64)
@@ -121,6 +124,9 @@ def write_synthetic_smpl(path, seed=0):
         "kintree_table": kintree,
         "f": rng.integers(0, V, size=(13776, 3)).astype(np.uint32),
     }
+    if wrap is not None:
+        data.update({k: wrap(data[k]) for k in ("v_template", "shapedirs", "posedirs", "weights")})
+        data["bs_style"], data["bs_type"] = "lbs", "lrotmin"  # plain strings, as in the site's files
     with open(path, "wb") as f:
         pickle.dump(data, f, protocol=2)
 
@@ -148,3 +154,83 @@ def test_smpl_backend_loads_real_layout_and_matches_fk(tmp_path):
 def test_smpl_backend_missing_file_names_key(tmp_path):
     with pytest.raises(MissingFileError, match="body.model_path"):
         SMPLBodyModel(tmp_path / "nowhere")
+
+
+def _chumpy_standin():
+    """A class pickled as ``chumpy.ch.Ch`` with chumpy's state layout (``__dict__`` with the array in ``x``)."""
+    import sys
+    import types
+
+    mod = types.ModuleType("chumpy.ch")
+
+    class Ch:
+        def __init__(self, x):
+            self.x = np.asarray(x)
+            self._dirty_vars = set()
+            self.label = None
+
+        def __getstate__(self):
+            return dict(self.__dict__)
+
+    Ch.__module__, Ch.__qualname__ = "chumpy.ch", "Ch"
+    mod.Ch = Ch
+    return mod, sys.modules
+
+
+def test_smpl_site_file_with_chumpy_arrays_loads_without_chumpy(tmp_path):
+    import sys
+    import types
+
+    mod, modules = _chumpy_standin()
+    pkg = types.ModuleType("chumpy")
+    pkg.ch = mod
+    modules["chumpy"], modules["chumpy.ch"] = pkg, mod
+    (tmp_path / "site").mkdir()
+    try:
+        write_synthetic_smpl(tmp_path / "site" / "basicmodel_neutral_lbs_10_207_0_v1.1.0.pkl", wrap=mod.Ch)
+    finally:
+        del modules["chumpy"], modules["chumpy.ch"]
+    site = tmp_path / "site" / "basicmodel_neutral_lbs_10_207_0_v1.1.0.pkl"
+    # the file really needs chumpy for a plain unpickler: the bare error the issue reports
+    with open(site, "rb") as f, pytest.raises(ModuleNotFoundError, match="chumpy"):
+        pickle.load(f, encoding="latin1")
+    (tmp_path / "plain").mkdir()
+    write_synthetic_smpl(tmp_path / "plain" / "SMPL_NEUTRAL.pkl")
+    # the site's file name is found in the folder, read without chumpy, and gives the same body as numpy arrays
+    m = build_body_model({"name": "smpl", "model_path": str(tmp_path / "site"), "gender": "neutral", "num_betas": 10})
+    ref = build_body_model({"name": "smpl", "model_path": str(tmp_path / "plain"), "gender": "neutral",
+                            "num_betas": 10})
+    assert "chumpy" not in sys.modules and "chumpy.ch" not in sys.modules
+    for buf in ("v_template", "shapedirs", "J_regressor", "lbs_weights", "posedirs"):
+        a, b = getattr(m.layer, buf), getattr(ref.layer, buf)
+        assert a.dtype == torch.float32 and torch.equal(a, b), buf
+    pose = torch.randn(4, 23, 3, generator=torch.Generator().manual_seed(0)) * 0.3
+    betas = torch.randn(10, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(m(pose, betas=betas).vertices, ref(pose, betas=betas).vertices)
+    assert m.rest_joints(betas).abs().sum() > 0
+
+
+def test_smpl_site_names_per_gender_and_refused_payload(tmp_path):
+    from glamr.body.smpl import resolve_smpl_file
+    from glamr.utils.errors import UserError
+
+    models = tmp_path / "smpl" / "models"
+    models.mkdir(parents=True)
+    for n in ("basicModel_f_lbs_10_207_0_v1.0.0.pkl", "basicmodel_m_lbs_10_207_0_v1.1.0.pkl"):
+        (models / n).write_bytes(b"")
+    assert resolve_smpl_file(tmp_path, "female").name == "basicModel_f_lbs_10_207_0_v1.0.0.pkl"
+    assert resolve_smpl_file(tmp_path, "male").name == "basicmodel_m_lbs_10_207_0_v1.1.0.pkl"
+    with pytest.raises(MissingFileError, match="basicmodel_neutral_lbs_10_207_0_v1.1.0.pkl"):
+        resolve_smpl_file(tmp_path, "neutral")
+    # a model file whose pickle calls a function is refused before anything runs
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    with open(tmp_path / "SMPL_NEUTRAL.pkl", "wb") as f:
+        pickle.dump({"v_template": Payload()}, f, protocol=2)
+    with pytest.raises(UserError, match=r"SMPL_NEUTRAL.pkl: refused to load: the pickle asks for (io|builtins)\.open"):
+        SMPLBodyModel(tmp_path / "SMPL_NEUTRAL.pkl")
+    assert not marker.exists()

@@ -1,7 +1,11 @@
 """The ``smpl`` body model: smplx's SMPL with the user's own model files (licence from the MPI).
 
-``model_path`` is either a ``SMPL_{NEUTRAL,MALE,FEMALE}.pkl`` file or a folder holding them (smplx's own
-layouts, ``<folder>/SMPL_NEUTRAL.pkl`` or ``<folder>/smpl/SMPL_NEUTRAL.pkl``, both work).
+``model_path`` is either a model file or a folder holding them: smplx's names
+``SMPL_{NEUTRAL,MALE,FEMALE}.pkl`` (in ``<folder>`` or ``<folder>/smpl``) or the SMPL site's own names,
+``basicmodel_neutral_lbs_10_207_0_v1.1.0.pkl``, ``basicModel_{f,m}_lbs_10_207_0_v1.1.0.pkl`` (any version
+suffix), as downloaded. The site's files are pickles of chumpy arrays: they are read without chumpy through
+:mod:`glamr.utils.safe_pickle` (chumpy arrays and the sparse ``J_regressor`` become numpy arrays, no code in
+the file runs) and handed to smplx as plain arrays. ``.npz`` model files are read with ``allow_pickle=False``.
 """
 from __future__ import annotations
 
@@ -9,16 +13,23 @@ from pathlib import Path
 
 import torch
 
-from ..utils.errors import MissingFileError
+from ..utils.errors import MissingFileError, UserError
 from .base import BodyModel, BodyOutput
 from .joints import NUM_JOINTS
 
-__all__ = ["SMPLBodyModel", "resolve_smpl_file"]
+__all__ = ["SMPLBodyModel", "resolve_smpl_file", "read_smpl_file"]
 
 _DOWNLOAD = (
-    "a folder with SMPL_NEUTRAL.pkl (and SMPL_MALE/FEMALE.pkl), downloaded after registering at "
-    "https://smpl.is.tue.mpg.de, or use body=skeleton (no files needed)"
+    "a folder with SMPL_NEUTRAL.pkl (and SMPL_MALE/FEMALE.pkl) or the site's "
+    "basicmodel_neutral_lbs_10_207_0_v1.1.0.pkl / basicModel_{f,m}_lbs_10_207_0_v1.1.0.pkl, downloaded after "
+    "registering at https://smpl.is.tue.mpg.de, or use body=skeleton (no files needed)"
 )
+
+#: the SMPL site's file-name stems per gender (``basicmodel_neutral_...``, ``basicModel_f_...``), any case
+_SITE_STEM = {"neutral": "basicmodel_neutral_lbs_", "female": "basicmodel_f_lbs_", "male": "basicmodel_m_lbs_"}
+
+#: arrays smplx reads from a model file
+_MODEL_KEYS = ("v_template", "shapedirs", "posedirs", "J_regressor", "weights", "kintree_table", "f")
 
 
 def resolve_smpl_file(model_path: str | Path, gender: str = "neutral", key: str = "body.model_path") -> Path:
@@ -30,7 +41,42 @@ def resolve_smpl_file(model_path: str | Path, gender: str = "neutral", key: str 
     for cand in (p / f"{name}.pkl", p / f"{name}.npz", p / "smpl" / f"{name}.pkl", p / "smpl" / f"{name}.npz"):
         if cand.is_file():
             return cand
+    stem = _SITE_STEM.get(gender.lower())
+    for folder in (p, p / "smpl", p / "models", p / "smpl" / "models"):
+        if stem and folder.is_dir():
+            site = sorted(c for c in folder.iterdir() if c.is_file() and c.suffix == ".pkl"
+                          and c.name.lower().startswith(stem))
+            if site:
+                return site[-1]  # the newest version suffix when several are present
     raise MissingFileError(p / f"{name}.pkl", key, _DOWNLOAD)
+
+
+def read_smpl_file(path: str | Path) -> dict:
+    """The model arrays of an SMPL ``.pkl`` (chumpy or numpy) or ``.npz`` file, as plain numpy arrays."""
+    import numpy as np
+
+    from ..utils.safe_pickle import load_pickle
+
+    path = Path(path)
+    if path.suffix == ".npz":
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                d = {k: z[k] for k in z.files}
+        except ValueError as e:
+            raise UserError(f"{path}: not a plain-array SMPL .npz ({e}); use the .pkl from the SMPL site") from None
+    else:
+        d = load_pickle(path)
+    if not isinstance(d, dict):
+        raise UserError(f"{path}: not an SMPL model file (a {type(d).__name__}, expected a dict of arrays)")
+    missing = [k for k in _MODEL_KEYS if k not in d]
+    if missing:
+        raise UserError(f"{path}: not an SMPL model file (missing {', '.join(missing)}); set body.model_path "
+                        "to the SMPL site's basicmodel_*.pkl or SMPL_<GENDER>.pkl")
+    out = {k: np.asarray(v) for k, v in d.items() if isinstance(v, np.ndarray) or k in _MODEL_KEYS}
+    for k in _MODEL_KEYS:
+        if out[k].dtype == object:
+            raise UserError(f"{path}: {k} is not a numeric array; re-download the SMPL file")
+    return out
 
 
 class SMPLBodyModel(BodyModel):
@@ -42,8 +88,11 @@ class SMPLBodyModel(BodyModel):
         super().__init__()
         import smplx  # deferred: importing it is slow-ish and only this backend needs it
 
+        from smplx.utils import Struct
+
         path = resolve_smpl_file(model_path, gender)
-        self.layer = smplx.SMPLLayer(model_path=str(path), gender=gender, num_betas=num_betas)
+        data = Struct(**read_smpl_file(path))  # numpy arrays only: smplx never unpickles the file itself
+        self.layer = smplx.SMPLLayer(model_path=str(path), data_struct=data, gender=gender, num_betas=num_betas)
         self.num_betas = self.layer.num_betas
         self.gender = gender
 
