@@ -50,6 +50,8 @@ def _person(T=5, start=2, gt=True):
     p = PersonTrack(frames=np.arange(start, start + T), bbox=f(T, 4), vis=rng.random(T) > 0.5,
                     est_body_pose=f(T, 23, 3), est_root_orient=f(T, 3), est_trans=f(T, 3), est_betas=f(4),
                     kp2d=f(T, 24, 3), gender="female", id="a")
+    p.est_trans[:, 2] = np.abs(p.est_trans[:, 2]) + 2.0  # in front of the camera
+    p.kp2d[..., 2] = rng.random((T, 24))  # confidences in [0, 1]
     if gt:
         p.gt_body_pose, p.gt_root_orient, p.gt_trans, p.gt_betas, p.gt_joints = f(T, 23, 3), f(T, 3), f(T, 3), f(4), f(T, 24, 3)
     return p

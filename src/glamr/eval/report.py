@@ -176,7 +176,8 @@ def evaluate_results(
     idx = None if joints == "all" else joint_subset(joints)
     fps = float(scenes[0].fps) if scenes else 30.0
     report: dict[str, Any] = {"results": str(results_dir), "joints": joints, "groups": list(groups),
-                              "units": {}, "methods": {}}
+                              "units": {}, "methods": {},  # notes: what the scene records say about their inputs
+                              "notes": list(dict.fromkeys(n for sc in scenes for n in sc.meta.get("notes", [])))}
     for method in methods:
         agg = metric_set(groups, eval_cfg, fps, idx)
         seqs: dict[str, dict[str, float | None]] = {}
@@ -218,6 +219,7 @@ def write_report(report: dict[str, Any], out_dir: str | Path, title: str = "Eval
     methods = list(report["methods"])
     names = report["metrics"]
     lines = [f"# {title}", "", f"Results: `{report['results']}` — joints: {report['joints']}", ""]
+    lines += [f"> **Note:** {n}" for n in report.get("notes", [])] + ([""] if report.get("notes") else [])
     lines += ["| Metric | " + " | ".join(methods) + " |", "|---|" + "---:|" * len(methods)]
     for k in names:
         unit = report["units"].get(k, "")

@@ -87,11 +87,32 @@ class ResultRecord:
 
 
 def save_result(path: str | os.PathLike, result: ResultRecord) -> Path:
-    """Validate and write a result file atomically."""
+    """Validate and write a result file atomically (never one with a NaN where a value is expected)."""
     result.validate(str(path))
+    _check_finite(result, str(path))
     arrays = {k: getattr(result, k) for k in ("T_w2c", "joints", "root_orient", "trans", "body_pose", "betas",
                                                "vertices", "samples_joints", "K") if getattr(result, k) is not None}
     return save_npz_atomic(path, meta=np.array(json.dumps(result.meta, default=str)), **arrays)
+
+
+def _check_finite(r: ResultRecord, where: str) -> None:
+    """Cameras, shapes and K finite; no inf; per person a frame is wholly finite or wholly NaN (not in a track)."""
+    def fail(key: str) -> None:
+        raise ResultFormatError(f"{where}: refused to write a result with non-finite {key} (the method diverged "
+                                "or got non-finite inputs); nothing was written")
+
+    for key in ("T_w2c", "betas", "K"):
+        if getattr(r, key) is not None and not np.isfinite(getattr(r, key)).all():
+            fail(key)
+    for key in ("joints", "root_orient", "trans", "body_pose", "vertices", "samples_joints"):
+        if getattr(r, key) is not None and np.isinf(getattr(r, key)).any():
+            fail(key)
+    frame = np.isfinite(r.joints).all((-1, -2))  # (P, F) frames with a value; the others must be all NaN
+    if not (frame | np.isnan(r.joints).all((-1, -2))).all():
+        fail("joints")
+    for key in ("root_orient", "trans"):
+        if not np.isfinite(getattr(r, key)).all(-1)[frame].all():
+            fail(key)
 
 
 def load_result(path: str | os.PathLike, scene: Any = None) -> ResultRecord:

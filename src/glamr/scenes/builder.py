@@ -13,7 +13,22 @@ from .estimator import simulate_estimates
 from .record import PersonTrack
 from .visibility import bbox_from_points, box_inside_fraction
 
-__all__ = ["make_track", "project_points", "root_orient_from_joints", "rigid_world_change"]
+__all__ = ["make_track", "project_points", "root_orient_from_joints", "rigid_world_change", "estimates_meta"]
+
+
+def estimates_meta(cfg: Any, body: Any, dataset: str) -> dict[str, Any]:
+    """What a real-data scene record says about its stage-2 estimates (``meta`` keys ``estimates``,
+    ``estimator``, ``body``, and a ``notes`` line when they are simulated, which the metrics report prints)."""
+    body_name = "smpl" if getattr(body, "has_vertices", False) else "skeleton"
+    meta: dict[str, Any] = {"estimates": str(cfg.estimates), "body": body_name}
+    if cfg.estimates == "file":
+        meta["estimator"] = f"{cfg.estimates_format} files ({cfg.estimates_dir})"
+        return meta
+    meta["estimator"] = f"simulated ({cfg.estimator.name} noise on the ground truth)"
+    meta["notes"] = [f"{dataset}: stage-2 estimates are SIMULATED from the ground truth ({cfg.estimator.name} noise, "
+                     f"body={body_name}), not an image-based estimator: do not compare with published {dataset} "
+                     "tables; the paper's setting is dataset.estimates=file (HybrIK outputs) with body=smpl"]
+    return meta
 
 
 def project_points(T_w2c: np.ndarray, K: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -28,7 +28,7 @@ __all__ = ["prepare_scenes", "load_dataset", "dataset_key", "default_motion_fn",
 log = logging.getLogger(__name__)
 
 #: bump when a generator or loader changes what it writes (invalidates caches)
-GENERATOR_VERSION = 4
+GENERATOR_VERSION = 5
 
 _IGNORED_KEYS = ("cache_dir", "scene_dir", "eval_joints", "metrics")
 
@@ -79,6 +79,20 @@ def default_motion_fn(data_cfg: Any, body: Any, fps: float = 30.0) -> MotionFn:
     return fn
 
 
+def _check_values(cfg: DictConfig) -> None:
+    """The dataset values that no generator can use, each named with what to set (before anything is built)."""
+    for key in ("fps", "source_fps"):
+        v = cfg.get(key)
+        if v is not None and not (float(v) > 0 and np.isfinite(float(v))):
+            raise UserError(f"dataset.{key}={v}: set a positive frame rate (frames per second)")
+    fov = cfg.get("fov_deg")
+    if fov is not None and not 0.0 < float(fov) < 180.0:
+        raise UserError(f"dataset.fov_deg={fov}: set the camera's horizontal field of view in degrees, in (0, 180)")
+    size = cfg.get("image_size")
+    if size is not None and (len(size) != 2 or min(int(v) for v in size) <= 0):
+        raise UserError(f"dataset.image_size={list(size)}: set [width, height] in pixels, both positive")
+
+
 def _build(cfg: DictConfig, body_cfg: Any, data_cfg: Any, motion_fn: MotionFn | None) -> list[SceneRecord]:
     from ..body import build_body_model
 
@@ -110,6 +124,7 @@ def prepare_scenes(
         if not d.is_dir() or not any(d.glob("*.npz")):
             raise MissingFileError(d, "dataset.scene_dir", "a folder of scene .npz files (or null to generate)")
         return d
+    _check_values(cfg)
     key = dataset_key(cfg, body_cfg, data_cfg)
     out = Path(cfg.cache_dir) / "scenes" / f"{cfg.name}-{cfg.get('split', 'test')}-{key}"
     index = out / "index.json"
@@ -135,5 +150,9 @@ def load_dataset(cfg_dataset: Any, body_cfg: Any = None, data_cfg: Any = None, m
     index = folder / "index.json"
     if index.is_file():
         names = json.loads(index.read_text())["sequences"]
-        return [load_scene(folder / f"{n}.npz") for n in names]
-    return [load_scene(p) for p in sorted(folder.glob("*.npz"))]
+        scenes = [load_scene(folder / f"{n}.npz") for n in names]
+    else:
+        scenes = [load_scene(p) for p in sorted(folder.glob("*.npz"))]
+    for note in dict.fromkeys(n for sc in scenes for n in sc.meta.get("notes", []) if "SIMULATED" in n):
+        log.warning("%s", note)  # on the console as well as in the metrics report
+    return scenes

@@ -17,7 +17,6 @@ sequence's F frames for its P people (the dataset's person order), camera frame,
 """
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 from typing import Any
 
@@ -26,17 +25,24 @@ import torch
 
 from ..geometry import matrix_to_aa, project
 from ..utils.errors import MissingFileError, UserError
+from ..utils.safe_pickle import load_pickle
 
 __all__ = ["load_estimates", "person_estimates"]
 
 
 def _read(path: Path) -> dict[str, np.ndarray]:
-    if path.suffix == ".pkl":
-        with open(path, "rb") as f:
-            d = pickle.load(f, encoding="latin1")
-        return {k: np.asarray(v) for k, v in d.items() if not isinstance(v, (str, list)) or k != "img_path"}
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+    if path.suffix in (".pkl", ".pk"):
+        d = load_pickle(path)
+        if not isinstance(d, dict):
+            raise UserError(f"{path}: holds a {type(d).__name__}, expected a dict of arrays (estimates file)")
+        return {k: v if k == "img_path" else np.asarray(v) for k, v in d.items()}
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except ValueError as e:  # an object array needs pickle: refused
+        raise UserError(f"{path}: not a plain-array .npz ({e}); save the estimates as numeric arrays") from None
+    except Exception as e:  # noqa: BLE001 - a corrupt file is a user-fixable problem
+        raise UserError(f"{path}: not a readable .npz ({e})") from None
 
 
 def _need(d: dict, key: str, path: Path) -> np.ndarray:

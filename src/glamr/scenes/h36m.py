@@ -35,7 +35,7 @@ import torch
 from ..body import JOINT_INDEX as J
 from ..geometry import quat_to_matrix
 from ..utils.errors import MissingFileError, UserError
-from .builder import make_track, project_points, root_orient_from_joints
+from .builder import estimates_meta, make_track, project_points, root_orient_from_joints
 from .estimates import load_estimates
 from .record import SceneRecord
 from .visibility import bbox_from_points, oscillating_window, window_occlusion
@@ -77,10 +77,40 @@ def _load_positions(root: Path) -> dict:
     path = root / "data_3d_h36m.npz"
     if not path.is_file():
         raise MissingFileError(root, "dataset.root", DOWNLOAD)
-    with np.load(path, allow_pickle=True) as z:
-        if "positions_3d" not in z.files:
-            raise UserError(f"{path}: missing key positions_3d")
-        return z["positions_3d"].item()
+    return read_pickled_npz_member(path, "positions_3d")
+
+
+def read_pickled_npz_member(path: Path, key: str) -> Any:
+    """``np.load(path, allow_pickle=True)[key].item()`` read through the data-only unpickler.
+
+    VideoPose3D stores a dict as a 0-d object array, i.e. a pickle inside the ``.npy`` member: numpy would
+    unpickle it with the plain unpickler; here the header is read with numpy and the payload with
+    :func:`glamr.utils.safe_pickle.loads_pickle`.
+    """
+    import zipfile
+
+    from ..utils.safe_pickle import loads_pickle
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            if f"{key}.npy" not in zf.namelist():
+                raise UserError(f"{path}: missing key {key}")
+            with zf.open(f"{key}.npy") as f:
+                version = np.lib.format.read_magic(f)
+                read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                               else np.lib.format.read_array_header_2_0)
+                shape, _, dtype = read_header(f)
+                payload = f.read()
+    except (zipfile.BadZipFile, ValueError, OSError) as e:
+        raise UserError(f"{path}: not a readable .npz ({e}); regenerate it with VideoPose3D's "
+                        "prepare_data_h36m.py") from None
+    if not dtype.hasobject:
+        raise UserError(f"{path}: {key} is a plain {dtype} array, expected the pickled dict VideoPose3D writes")
+    arr = loads_pickle(payload, f"{path}:{key}")
+    obj = arr.item() if isinstance(arr, np.ndarray) and arr.size == 1 else arr
+    if not isinstance(obj, dict):
+        raise UserError(f"{path}: {key} holds a {type(obj).__name__}, expected {{subject: {{action: array}}}}")
+    return obj
 
 
 def _cameras(root: Path) -> dict:
@@ -142,7 +172,8 @@ def load_h36m(cfg: Any, body: Any, dynamic: bool = False) -> list[SceneRecord]:
                 est = load_estimates(cfg, name, 1, F, K, body)[0] if cfg.estimates == "file" else None
                 gt_root = gt["root_orient"] if gt is not None else root_orient_from_joints(joints)
                 frames = np.arange(F)
-                meta: dict[str, Any] = {"subject": subject, "action": action, "camera": str(cam["id"])}
+                meta: dict[str, Any] = {"subject": subject, "action": action, "camera": str(cam["id"]),
+                                        **estimates_meta(cfg, body, "Dynamic Human3.6M" if dynamic else "Human3.6M")}
                 rec_K, size, gt_K, uv_win, occ = K, (w, h), None, None, None
                 if dynamic:
                     win_cfg = cfg.window

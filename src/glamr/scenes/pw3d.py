@@ -16,7 +16,6 @@ Global GT of 3DPW is IMU-based: evaluate camera-frame and relative-person metric
 """
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +25,8 @@ import torch
 from ..body import JOINT_INDEX
 from ..geometry import aa_to_matrix
 from ..utils.errors import MissingFileError, UserError
-from .builder import make_track, rigid_world_change
+from ..utils.safe_pickle import load_pickle
+from .builder import estimates_meta, make_track, rigid_world_change
 from .estimates import load_estimates
 from .record import SceneRecord
 
@@ -45,12 +45,50 @@ COCO18_TO_SMPL = {1: JOINT_INDEX["neck"], 2: JOINT_INDEX["right_shoulder"], 3: J
 _KEYS = ("poses", "trans", "betas", "cam_poses", "cam_intrinsics", "campose_valid", "genders")
 
 
+def _bad(path: Path, what: str) -> UserError:
+    return UserError(f"{path}: {what} (not a 3DPW sequence file; re-download sequenceFiles.zip from "
+                     "https://virtualhumans.mpi-inf.mpg.de/3DPW/)")
+
+
 def read_3dpw_pickle(path: Path) -> dict[str, Any]:
-    with open(path, "rb") as f:
-        d = pickle.load(f, encoding="latin1")
+    """The sequence dict of one 3DPW pickle (read through the data-only unpickler), shapes checked.
+
+    Every error names the file and the key: a wrong type, a wrong shape, people or frames that disagree.
+    """
+    d = load_pickle(path)
+    if not isinstance(d, dict):
+        raise _bad(path, f"holds a {type(d).__name__}, expected a dict")
     for k in _KEYS:
         if k not in d:
-            raise UserError(f"{path}: missing key {k} (not a 3DPW sequence file)")
+            raise _bad(path, f"missing key {k}")
+    try:
+        cam = np.asarray(d["cam_poses"], np.float64)
+        K = np.asarray(d["cam_intrinsics"], np.float64)
+    except (TypeError, ValueError):
+        raise _bad(path, "cam_poses / cam_intrinsics are not numeric arrays") from None
+    if cam.ndim != 3 or cam.shape[1:] != (4, 4) or cam.shape[0] == 0:
+        raise _bad(path, f"cam_poses has shape {cam.shape}, expected (F, 4, 4)")
+    if K.shape != (3, 3):
+        raise _bad(path, f"cam_intrinsics has shape {K.shape}, expected (3, 3)")
+    F = cam.shape[0]
+    if not isinstance(d["poses"], (list, tuple, np.ndarray)) or len(d["poses"]) == 0:
+        raise _bad(path, "poses is not a list of per-person arrays")
+    P = len(d["poses"])
+    want = {"poses": (F, 72), "trans": (F, 3), "campose_valid": (F,)}
+    for k in ("poses", "trans", "betas", "campose_valid") + (("poses2d",) if "poses2d" in d else ()):
+        try:
+            arrs = [np.asarray(v, np.float64) for v in d[k]]
+        except (TypeError, ValueError):
+            raise _bad(path, f"{k} is not a list of numeric arrays") from None
+        if len(arrs) != P:
+            raise _bad(path, f"{k} has {len(arrs)} people, poses has {P}")
+        for i, a in enumerate(arrs):
+            if k in want and a.shape[: len(want[k])] != want[k]:
+                raise _bad(path, f"{k}[{i}] has shape {a.shape}, expected {want[k]}")
+            if k == "betas" and a.size < 10:
+                raise _bad(path, f"betas[{i}] has {a.size} values, expected at least 10")
+            if k == "poses2d" and (a.ndim != 3 or a.shape[0] != F or a.shape[1] != 3):
+                raise _bad(path, f"poses2d[{i}] has shape {a.shape}, expected ({F}, 3, J)")
     return d
 
 
@@ -163,5 +201,6 @@ def load_3dpw(cfg: Any, body: Any) -> list[SceneRecord]:
         scenes.append(SceneRecord(name=seq, fps=30.0, image_size=np.array([w, h]), K=K, num_frames=F,
                                   persons=persons, gt_T_w2c=gt_T_w2c, source="3dpw",
                                   meta={"img_frame_ids": np.asarray(d.get("img_frame_ids", np.arange(F))).tolist(),
-                                        "up_axis_change": A.tolist(), "ground_shift": -zmin}).validate())
+                                        "up_axis_change": A.tolist(), "ground_shift": -zmin,
+                                        **estimates_meta(cfg, body, "3DPW")}).validate())
     return scenes

@@ -24,10 +24,20 @@ Per person (``PersonTrack``), T frames of the track:
     ``(K,)`` — valid where vis (zeros elsewhere); kp2d ``(T, 24, 3)`` pixels + confidence (0 = missing);
     ground truth or None: gt_body_pose ``(T, 23, 3)``, gt_root_orient ``(T, 3)`` world, gt_trans ``(T, 3)``
     world, gt_betas ``(K',)``, gt_joints ``(T, 24, 3)`` world; gender; id.
+
+Values (checked by ``validate``, so on every load and save): ``fps`` > 0, ``image_size`` > 0, ``K`` finite
+with positive focal lengths, ground truth and cameras finite — else ``SceneFormatError``. Estimates must be
+finite where visible: a visible frame whose ``est_body_pose`` / ``est_root_orient`` / ``est_trans`` / ``bbox``
+is not finite, or whose root is not in front of the camera (``est_trans`` z <= ``MIN_DEPTH``), is masked
+(``vis`` false); a keypoint with a non-finite value or a negative confidence gets confidence 0 and pixel
+(0, 0); non-finite ``est_betas`` entries become 0 (the mean shape); non-finite values elsewhere become 0.
+The counts are logged and kept in ``meta["input_checks"]`` and ``meta["notes"]`` (shown in the metrics
+report).
 """
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 from dataclasses import dataclass, field, fields
@@ -40,9 +50,14 @@ from ..utils.errors import UserError
 from ..utils.io import save_npz_atomic
 
 __all__ = ["PersonTrack", "SceneRecord", "SceneFormatError", "save_scene", "load_scene", "load_scene_dir",
-           "FORMAT_VERSION"]
+           "FORMAT_VERSION", "MIN_DEPTH"]
+
+log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
+
+#: a visible frame's estimated root must lie at least this far in front of the camera (m)
+MIN_DEPTH = 0.01
 
 _EST = ("est_body_pose", "est_root_orient", "est_trans", "est_betas", "kp2d")
 _GT = ("gt_body_pose", "gt_root_orient", "gt_trans", "gt_betas", "gt_joints")
@@ -67,6 +82,16 @@ def _check(arr: np.ndarray, want: tuple, where: str, key: str) -> None:
     if arr.ndim != len(want) or any(w is not None and s != w for s, w in zip(arr.shape, want)):
         pretty = "(" + ", ".join("K" if w is None else str(w) for w in want) + ")"
         raise SceneFormatError(f"{where}: {key} has shape {tuple(arr.shape)}, expected {pretty}")
+
+
+def _check_intrinsics(K: np.ndarray, where: str, key: str) -> None:
+    """Finite intrinsics ``(..., 3, 3)`` with positive focal lengths."""
+    if not np.isfinite(K).all():
+        raise SceneFormatError(f"{where}: {key} is not finite")
+    f = K[..., [0, 1], [0, 1]]
+    if (f <= 0).any():
+        raise SceneFormatError(f"{where}: {key} has focal length {float(f.min())}, expected > 0 pixels "
+                               "(set the camera's focal length or field of view)")
 
 
 @dataclass
@@ -106,6 +131,33 @@ class PersonTrack:
                 v = np.asarray(v, dtype=np.float32)
                 setattr(self, key, v)
             _check(v, want, where, prefix + key)
+        for key in _GT:
+            v = getattr(self, key)
+            if v is not None and not np.isfinite(v).all():
+                raise SceneFormatError(f"{where}: {prefix}{key} has {int((~np.isfinite(v)).sum())} non-finite "
+                                       "values (ground truth must be finite: fix or regenerate the file)")
+
+    def sanitize(self) -> dict[str, int]:
+        """Mask what cannot be used (see the module doc); returns the counts of what was changed."""
+        T = self.num_frames
+        est = (self.est_body_pose.reshape(T, -1), self.est_root_orient, self.est_trans, self.bbox)
+        with np.errstate(invalid="ignore"):
+            ok = np.isfinite(np.concatenate(est, axis=1)).all(1) & (self.est_trans[:, 2] > MIN_DEPTH)
+        bad = self.vis & ~ok
+        self.vis = self.vis & ok
+        kp = self.kp2d
+        with np.errstate(invalid="ignore"):
+            kp_bad = ~np.isfinite(kp).all(-1) | ~(kp[..., 2] >= 0)
+        n_kp = int((kp_bad & (kp[..., 2] != 0) & self.vis[:, None]).sum())  # used as observations before
+        kp_bad |= bad[:, None]  # a masked frame's keypoints are not observations either
+        if kp_bad.any():
+            self.kp2d = np.where(kp_bad[..., None], 0.0, kp).astype(np.float32)
+        n_betas = int((~np.isfinite(self.est_betas)).sum())
+        for key in ("est_body_pose", "est_root_orient", "est_trans", "est_betas", "bbox"):
+            v = getattr(self, key)
+            if not np.isfinite(v).all():
+                setattr(self, key, np.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32))
+        return {"masked_frames": int(bad.sum()), "masked_keypoints": n_kp, "betas_replaced": n_betas}
 
     @property
     def num_frames(self) -> int:
@@ -139,17 +191,33 @@ class SceneRecord:
 
     def validate(self, where: str | None = None) -> "SceneRecord":
         where = where or self.name
+        try:
+            self.fps = float(self.fps)
+        except (TypeError, ValueError):
+            raise SceneFormatError(f"{where}: fps is {self.fps!r}, expected a number") from None
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise SceneFormatError(f"{where}: fps is {self.fps}, expected a positive frame rate (frames per second)")
         self.image_size = np.asarray(self.image_size, dtype=np.int64).reshape(-1)
         _check(self.image_size, (2,), where, "image_size")
+        if (self.image_size <= 0).any():
+            raise SceneFormatError(f"{where}: image_size is {self.image_size.tolist()}, expected positive (w, h)")
         self.K = np.asarray(self.K, dtype=np.float32)
         _check(self.K, (3, 3), where, "K")
+        _check_intrinsics(self.K, where, "K")
         F = int(self.num_frames)
+        if F < 1:
+            raise SceneFormatError(f"{where}: num_frames is {F}, expected at least 1")
         for key in ("gt_T_w2c", "gt_K"):
             v = getattr(self, key)
             if v is not None:
                 v = np.asarray(v, dtype=np.float32)
                 setattr(self, key, v)
                 _check(v, (F, 4, 4) if key == "gt_T_w2c" else (F, 3, 3), where, key)
+                if key == "gt_K":
+                    _check_intrinsics(v, where, key)
+                elif not np.isfinite(v).all():
+                    raise SceneFormatError(f"{where}: gt_T_w2c is not finite on "
+                                           f"{int((~np.isfinite(v).all((1, 2))).sum())} frames")
         if (self.cam_rel is None) != (self.cam_rel_w is None):
             raise SceneFormatError(f"{where}: cam_rel and cam_rel_w come together (one is missing)")
         if self.cam_rel is not None:
@@ -160,11 +228,31 @@ class SceneRecord:
             if not (np.isfinite(self.cam_rel).all() and np.isfinite(self.cam_rel_w).all()
                     and (self.cam_rel_w >= 0).all()):
                 raise SceneFormatError(f"{where}: cam_rel / cam_rel_w must be finite, weights >= 0")
+        counts: dict[str, int] = {}
         for i, p in enumerate(self.persons):
             p.validate(where, prefix=f"p{i}_")
             if p.num_frames and (p.frames[0] < 0 or p.frames[-1] >= F):
                 raise SceneFormatError(f"{where}: person {i} frames outside 0..{F - 1}")
+            for k, n in p.sanitize().items():
+                if n:
+                    counts[k] = counts.get(k, 0) + n
+                    counts[f"p{i}_{k}"] = n
+        if counts:
+            self._record_checks(where, counts)
         return self
+
+    def _record_checks(self, where: str, counts: dict[str, int]) -> None:
+        total = dict(self.meta.get("input_checks", {}))
+        for k, n in counts.items():
+            total[k] = int(total.get(k, 0)) + n
+        self.meta["input_checks"] = total
+        note = (f"{self.name}: input checks masked {total.get('masked_frames', 0)} visible frame(s) with non-finite "
+                f"or behind-camera estimates, {total.get('masked_keypoints', 0)} non-finite keypoint(s), and set "
+                f"{total.get('betas_replaced', 0)} non-finite shape value(s) to the mean shape")
+        self.meta["notes"] = [n for n in self.meta.get("notes", []) if not n.startswith(f"{self.name}: input checks")]
+        self.meta["notes"].append(note)
+        per = ", ".join(f"{k}={n}" for k, n in counts.items() if k.startswith("p"))
+        log.warning("%s: masked bad scene inputs (%s)", where, per)
 
     @property
     def has_gt(self) -> bool:
@@ -215,11 +303,23 @@ def load_scene(path: str | os.PathLike) -> SceneRecord:
         raise SceneFormatError(f"{path}: no such scene file") from None
     except Exception as e:  # noqa: BLE001 - a corrupt file is a user-fixable problem
         raise SceneFormatError(f"{path}: not a readable .npz scene file ({e})") from None
+    arrays = {}
     with data:
-        arrays = {k: data[k] for k in data.files}
+        for k in data.files:
+            try:
+                arrays[k] = data[k]
+            except ValueError:  # an object array: would need pickle, which can run code
+                raise SceneFormatError(f"{path}: key {k} is an object array (needs pickle); scene files hold "
+                                       "numeric and string arrays only: re-save it with glamr.scenes.save_scene"
+                                       ) from None
+            except Exception as e:  # noqa: BLE001 - a corrupt member is a user-fixable problem
+                raise SceneFormatError(f"{path}: key {k} is not readable ({e})") from None
     for key in _SCENE_KEYS:
         if key not in arrays:
             raise SceneFormatError(f"{path}: missing key {key}")
+    for key in ("fps", "num_frames", "num_persons"):
+        if arrays[key].size != 1 or arrays[key].dtype.kind not in "iuf":
+            raise SceneFormatError(f"{path}: {key} is {arrays[key].tolist()!r}, expected one number")
     n = int(arrays["num_persons"])
     per: list[dict[str, np.ndarray]] = [{} for _ in range(n)]
     for k, v in arrays.items():
@@ -239,7 +339,7 @@ def load_scene(path: str | os.PathLike) -> SceneRecord:
         num_frames=int(arrays["num_frames"]), persons=persons,
         gt_T_w2c=arrays.get("gt_T_w2c"), gt_K=arrays.get("gt_K"),
         cam_rel=arrays.get("cam_rel"), cam_rel_w=arrays.get("cam_rel_w"),
-        source=str(arrays.get("source", "")), meta=json.loads(str(arrays.get("meta", "{}"))),
+        source=str(arrays.get("source", "")), meta=_meta(path, arrays.get("meta")),
     )
     try:
         scene.validate(str(path))
@@ -247,6 +347,16 @@ def load_scene(path: str | os.PathLike) -> SceneRecord:
         msg = str(e)
         raise SceneFormatError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
     return scene
+
+
+def _meta(path: Path, v: Any) -> dict[str, Any]:
+    try:
+        meta = json.loads(str(v)) if v is not None else {}
+    except json.JSONDecodeError:
+        raise SceneFormatError(f"{path}: meta is not JSON") from None
+    if not isinstance(meta, dict):
+        raise SceneFormatError(f"{path}: meta is not a JSON object")
+    return meta
 
 
 def load_scene_dir(folder: str | os.PathLike) -> list[SceneRecord]:
