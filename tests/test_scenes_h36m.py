@@ -80,3 +80,23 @@ def test_h36m_missing(cfg_factory, tmp_path):
     cfg = cfg_factory("evaluate", ["dataset=h36m", f"dataset.root={tmp_path}/h2", "dataset.subjects=[S9]", "results=x"])
     with pytest.raises(Exception, match="estimates=file"):
         load_dataset(cfg.dataset, cfg.body)
+
+
+def test_h36m_positions_with_code_are_refused_and_do_not_run(cfg_factory, tmp_path):
+    from glamr.utils.errors import UserError
+
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    root = tmp_path / "h36m"
+    root.mkdir()
+    np.savez(root / "data_3d_h36m.npz", positions_3d={"S9": {"Walking 1": Payload()}})
+    (root / "cameras.json").write_text(json.dumps({"S9": []}))
+    cfg = cfg_factory("evaluate", ["dataset=h36m", f"dataset.root={root}", "results=x", "dataset.subjects=[S9]"])
+    with pytest.raises(UserError, match=r"data_3d_h36m.npz:positions_3d: refused to load: the pickle asks for "
+                                        r"(io|builtins)\.open"):
+        load_dataset(cfg.dataset, cfg.body)
+    assert not marker.exists()
