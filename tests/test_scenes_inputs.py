@@ -61,6 +61,12 @@ def test_non_finite_estimates_are_masked_on_load_with_counts(scene, tmp_path, ca
     # saving and loading again keeps the counts (nothing left to mask, nothing counted twice)
     again = load_scene(save_scene(back, tmp_path / "again.npz"))
     assert again.meta["input_checks"] == chk
+    # and the metrics report says so under its title
+    from glamr.eval.report import evaluate_results, write_report
+
+    save_result(tmp_path / "res" / "gt" / f"{again.name}.npz", result_from_scene(again))
+    md, _ = write_report(evaluate_results([again], tmp_path / "res", groups=["camera"]), tmp_path)
+    assert f"> **Note:** {again.name}: input checks masked 5 visible frame(s)" in md.read_text()
 
 
 def test_nan_shape_and_inf_keypoints_no_longer_corrupt_the_optimization(scene, tmp_path, tiny_ckpts, cfg_factory):

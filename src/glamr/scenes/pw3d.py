@@ -202,5 +202,5 @@ def load_3dpw(cfg: Any, body: Any) -> list[SceneRecord]:
                                   persons=persons, gt_T_w2c=gt_T_w2c, source="3dpw",
                                   meta={"img_frame_ids": np.asarray(d.get("img_frame_ids", np.arange(F))).tolist(),
                                         "up_axis_change": A.tolist(), "ground_shift": -zmin,
-                                        **estimates_meta(cfg, body, "3DPW")}).validate())
+                                        **estimates_meta(cfg, body, "3DPW")}).validate(str(path)))
     return scenes
