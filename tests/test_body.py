@@ -158,7 +158,6 @@ def test_smpl_backend_missing_file_names_key(tmp_path):
 
 def _chumpy_standin():
     """A class pickled as ``chumpy.ch.Ch`` with chumpy's state layout (``__dict__`` with the array in ``x``)."""
-    import sys
     import types
 
     mod = types.ModuleType("chumpy.ch")
@@ -174,16 +173,17 @@ def _chumpy_standin():
 
     Ch.__module__, Ch.__qualname__ = "chumpy.ch", "Ch"
     mod.Ch = Ch
-    return mod, sys.modules
+    return mod
 
 
 def test_smpl_site_file_with_chumpy_arrays_loads_without_chumpy(tmp_path):
     import sys
     import types
 
-    mod, modules = _chumpy_standin()
+    mod = _chumpy_standin()
     pkg = types.ModuleType("chumpy")
     pkg.ch = mod
+    modules = sys.modules  # registered only while the file is written: the reader never sees chumpy
     modules["chumpy"], modules["chumpy.ch"] = pkg, mod
     (tmp_path / "site").mkdir()
     try:

@@ -126,8 +126,6 @@ class RestrictedUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) in _NUMPY:
             return _numpy_global(name)
-        if module.startswith("numpy") and name.startswith("dtype[") or (module, name) == ("numpy", "dtypes"):
-            return np.dtype
         if module in ("builtins", "__builtin__") and name in _BUILTINS:
             import builtins
 
