@@ -23,16 +23,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def compose(overrides: list[str]):
-    from hydra import compose as hcompose
-    from hydra import initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
+    from glamr.config import compose as glamr_compose
 
-    from glamr.config import config_dir, register_configs
-
-    register_configs()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-        return hcompose(config_name="optimize", overrides=overrides)
+    return glamr_compose("optimize", overrides)
 
 
 def networks(args):

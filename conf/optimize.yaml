@@ -25,6 +25,9 @@ traj_pred_ckpt: ${paths.root_dir}/checkpoints/traj_pred.ckpt
 # stable across reruns, so that finished sequences are skipped
 results_dir: ${paths.log_dir}/optimize/${dataset.name}/results
 overwrite: false
+# concurrent runs on one results_dir claim each sequence-method pair (<method>/.<sequence>.claim) before
+# computing it; a claim whose run died is free at once on the same host, after this many seconds from another
+claim_stale_s: 21600
 # people visible in fewer frames are reported and left out
 min_visible_frames: 5
 # infill samples per person kept for the best-of-N occluded-frame metric (0: none)

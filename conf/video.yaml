@@ -12,9 +12,9 @@ defaults:
   - method@methods.glamr: glamr
 
 task_name: video
-video_stem: video  # set from the video's file name
 # <out_dir>/{tracks.npz, scene.npz, result.npz, bvh/, overlay.mp4, world_view.{png,mp4}, scene.viser, summary.json}
-out_dir: ${paths.log_dir}/video/${video_stem}
+# null: ${paths.log_dir}/video/<the video's file name without extension>, the name taken literally
+out_dir: null
 # intrinsics from the image size: field of view along the longer side, or a focal length in pixels
 fov_deg: 60.0
 focal: null

@@ -49,11 +49,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import roma
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 from IPython.display import Markdown, display
 
-from glamr.config import config_dir, register_configs
+from glamr.config import compose, register_configs
 
 OUT = Path(OUT).resolve()
 OUT.mkdir(parents=True, exist_ok=True)
@@ -65,9 +63,7 @@ PATHS = [f"paths.log_dir={OUT}", f"paths.cache_dir={OUT}/cache", f"paths.root_di
 
 def make_config(name: str, overrides: list[str]):
     """Compose ``conf/<name>.yaml`` with command-line style overrides, as the entry points do."""
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-        return compose(config_name=name, overrides=[*PATHS, *overrides])
+    return compose(name, [*PATHS, *overrides])
 
 
 # %% [markdown]

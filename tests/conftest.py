@@ -15,21 +15,16 @@ SHARED = REPO.parent / "shared"
 SHARED_DATA = SHARED / "data"
 
 
-def compose(config_name: str, overrides: list[str] | None = None, output_dir: Path | None = None):
-    """Compose ``conf/<config_name>.yaml`` with overrides; ``paths.output_dir`` points at ``output_dir``."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
+def compose(config_name: str, overrides: list[str] | None = None, output_dir: Path | None = None,
+            return_hydra_config: bool = False):
+    """Compose ``conf/<config_name>.yaml`` with overrides (:func:`glamr.config.compose`, the one helper);
+    ``paths.output_dir`` / ``log_dir`` / ``cache_dir`` point into ``output_dir``."""
+    from glamr.config import compose as glamr_compose
 
-    from glamr.config import register_configs
-
-    register_configs()
-    GlobalHydra.instance().clear()
     ov = list(overrides or [])
     if output_dir is not None:
         ov += [f"paths.output_dir={output_dir}", f"paths.log_dir={output_dir}", f"paths.cache_dir={output_dir}/cache"]
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        return hydra_compose(config_name=config_name, overrides=ov)
+    return glamr_compose(config_name, ov, return_hydra_config=return_hydra_config)
 
 
 @pytest.fixture

@@ -38,7 +38,7 @@ def test_optimize_runs_every_method_writes_results_and_skips_on_rerun(tmp_path, 
         assert res.meta["losses"]["main"]["total"], "loss curves are saved"
         assert len(res.meta["losses"]["main"]["total"]) == 50
         assert np.isfinite(res.T_w2c).all()
-    assert (tmp_path / "metrics.md").is_file()
+    assert (tmp_path / "results" / "metrics.md").is_file()
     again = optimize(cfg)
     assert again["optimized"] == 0 and again["skipped"] == len(methods)
 

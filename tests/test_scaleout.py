@@ -118,9 +118,6 @@ def test_ddp_spawn_two_ranks_train_and_one_checkpoint_is_written(tmp_path):
 
 # --------------------------------------------------------------------------------------------- launchers
 def test_trainer_and_launcher_presets_compose(tmp_path):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
     from omegaconf import OmegaConf
 
     ddp = compose("train", ["trainer=ddp", "trainer.devices=4", "trainer.num_nodes=2"], output_dir=tmp_path).trainer
@@ -128,11 +125,9 @@ def test_trainer_and_launcher_presets_compose(tmp_path):
     cpu = compose("train", ["trainer=ddp_cpu"], output_dir=tmp_path).trainer
     assert (cpu.strategy, cpu.accelerator, cpu.devices) == ("ddp_spawn", "cpu", 2)
 
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        slurm = hydra_compose("train", ["hydra/launcher=slurm_ddp", "hydra.launcher.partition=gpu", "trainer=ddp",
-                                        "trainer.devices=4", "trainer.num_nodes=2"], return_hydra_config=True)
-        local = hydra_compose("optimize", ["hydra/launcher=submitit_local"], return_hydra_config=True)
+    slurm = compose("train", ["hydra/launcher=slurm_ddp", "hydra.launcher.partition=gpu", "trainer=ddp",
+                              "trainer.devices=4", "trainer.num_nodes=2"], return_hydra_config=True)
+    local = compose("optimize", ["hydra/launcher=submitit_local"], return_hydra_config=True)
     launcher = OmegaConf.to_container(slurm.hydra.launcher, resolve=True)
     assert "SlurmLauncher" in launcher["_target_"] and launcher["partition"] == "gpu"
     # one Slurm task per GPU, as Lightning's SLURM environment expects, on trainer.num_nodes nodes

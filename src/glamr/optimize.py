@@ -3,10 +3,13 @@
 For every sequence of the dataset (this job's shard) and every method in ``run``: infill, predict the
 trajectories, initialise the camera, optimize, and write ``<results_dir>/<method>/<sequence>.npz``
 atomically (finished sequences are skipped on a rerun unless ``overwrite=true``). When the dataset has
-ground truth, the metrics of :mod:`glamr.eval` are computed and written beside the results.
+ground truth, the metrics of :mod:`glamr.eval` are computed and written into the results folder
+(``<results_dir>/metrics.md`` and ``metrics.json``, where ``evaluate.py results=<results_dir>`` writes them).
+Concurrent runs on one folder split the pairs through claim files (:mod:`glamr.utils.claim`).
 """
 from __future__ import annotations
 
+import json
 import logging
 import time
 from pathlib import Path
@@ -17,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from .config import config_dir, register_configs
 from .utils.errors import MissingFileError, UserError, report_user_errors
-from .utils.io import write_json_atomic, write_text_atomic
+from .utils.io import ensure_writable_dir, locked, output_key, safe_name, write_json_atomic, write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +56,10 @@ def selected_methods(cfg: DictConfig) -> dict[str, Any]:
     unknown = [m for m in cfg.run if m not in table]
     if unknown:
         raise UserError(f"run={list(cfg.run)}: unknown method(s) {unknown}; defined: {sorted(table)}")
+    unsafe = [m for m in cfg.run if safe_name(m) != m]
+    if unsafe:  # a method's name is its results folder
+        raise UserError(f"run={list(cfg.run)}: method name(s) {unsafe} are not plain folder names; use letters, "
+                        f"digits and . _ + -")
     return {m: table[m] for m in cfg.run}
 
 
@@ -61,7 +68,8 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
     from tqdm.auto import tqdm
 
     from .body import build_body_model
-    from .eval.results import save_result
+    from .eval.results import save_result, with_safe_names
+    from .utils.claim import Claims
     from .optim.pipeline import fit_settings, optimize_scene
     from .scenes.datasets import load_dataset
 
@@ -77,52 +85,81 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
     except ValueError as e:
         raise UserError(str(e)) from None
 
-    scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    results_dir = ensure_writable_dir(Path(str(cfg.results_dir)), "results_dir")
+    scenes = with_safe_names(load_dataset(cfg.dataset, cfg.body, cfg.get("data")), str(cfg.dataset.name))
     n, k = int(cfg.shard.count), int(cfg.shard.index)
     if n < 1 or not 0 <= k < n:
         raise UserError(f"shard.index={k}, shard.count={n}: need 0 <= index < count")
     mine = [s for i, s in enumerate(scenes) if i % n == k]
-    results_dir = Path(str(cfg.results_dir))
-    results_dir.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(results_dir / f"config.shard{k}.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    with output_key("results_dir"):
+        write_text_atomic(results_dir / f"config.shard{k}.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     log.info("%d sequence(s) in this shard, methods %s -> %s", len(mine), list(methods), results_dir)
 
-    done = skipped = 0
+    done = skipped = claimed = 0
     infos: dict[str, dict[str, Any]] = {}
     t0 = time.perf_counter()
+    claims = Claims(float(cfg.claim_stale_s))
     jobs = [(sc, name, spec) for sc in mine for name, spec in methods.items()]
     bar = tqdm(jobs, desc="optimize", disable=not cfg.progress, dynamic_ncols=True)
-    for sc, name, spec in bar:
-        out = results_dir / name / f"{sc.name}.npz"
-        bar.set_postfix_str(f"{name}:{sc.name}", refresh=False)
-        if out.is_file() and not cfg.overwrite:
-            skipped += 1
-            continue
-        result, info = optimize_scene(sc, body, spec, stages, infiller, traj_pred, fit_kwargs,
-                                      min_visible=int(cfg.min_visible_frames), num_samples=int(cfg.num_samples),
-                                      seed=int(cfg.seed), progress=bool(cfg.progress),
-                                      **scene_kwargs)
-        result.meta["config"] = {"optim": OmegaConf.to_container(cfg.optim, resolve=True),
-                                 "method": OmegaConf.to_container(cfg.methods[name], resolve=True)}
-        result.meta["losses"] = info.get("losses", {})
-        save_result(out, result)
-        infos[f"{name}/{sc.name}"] = {"seconds": info["seconds"], "stopped": info["stopped"],
-                                      "excluded": info["excluded"]}
-        for note in info["stopped"].values():
-            log.warning("%s %s: %s", name, sc.name, note)
-        done += 1
+    try:
+        for sc, name, spec in bar:
+            out = results_dir / name / f"{sc.name}.npz"
+            claim = out.with_name(f".{sc.name}.claim")
+            bar.set_postfix_str(f"{name}:{sc.name}", refresh=False)
+            if out.is_file() and not cfg.overwrite:
+                skipped += 1
+                continue
+            if not claims.acquire(claim):  # another run is computing it now
+                claimed += 1
+                log.info("%s %s: claimed by another run (%s), left to it", name, sc.name, claim)
+                continue
+            if out.is_file() and not cfg.overwrite:  # finished by another run just before the claim
+                claims.release(claim)
+                skipped += 1
+                continue
+            try:
+                result, info = optimize_scene(sc, body, spec, stages, infiller, traj_pred, fit_kwargs,
+                                              min_visible=int(cfg.min_visible_frames),
+                                              num_samples=int(cfg.num_samples), seed=int(cfg.seed),
+                                              progress=bool(cfg.progress), **scene_kwargs)
+                result.meta["config"] = {"optim": OmegaConf.to_container(cfg.optim, resolve=True),
+                                         "method": OmegaConf.to_container(cfg.methods[name], resolve=True)}
+                result.meta["losses"] = info.get("losses", {})
+                with output_key("results_dir"):
+                    save_result(out, result)
+            finally:
+                claims.release(claim)
+            infos[f"{name}/{sc.name}"] = {"seconds": info["seconds"], "stopped": info["stopped"],
+                                          "excluded": info["excluded"]}
+            for note in info["stopped"].values():
+                log.warning("%s %s: %s", name, sc.name, note)
+            done += 1
+    finally:
+        claims.release_all()
     summary: dict[str, Any] = {"results_dir": str(results_dir), "optimized": done, "skipped": skipped,
-                               "seconds": round(time.perf_counter() - t0, 2), "runs": infos}
-    write_json_atomic(results_dir / f"run.shard{k}.json", summary)
-    print(f"optimized {done} and skipped {skipped} (already done) sequence-method pairs in "
-          f"{summary['seconds']:.1f} s -> {results_dir}")
+                               "claimed_by_other_runs": claimed, "seconds": round(time.perf_counter() - t0, 2),
+                               "runs": infos}
+    summary_path = results_dir / f"run.shard{k}.json"
+    with output_key("results_dir"), locked(results_dir / f".run.shard{k}.lock"):
+        # runs of one shard sharing the folder (e.g. started twice) each add their pairs to the summary
+        try:
+            previous = json.loads(summary_path.read_text()).get("runs", {}) if summary_path.is_file() else {}
+        except ValueError:
+            previous = {}
+        summary["runs"] = {**previous, **infos}
+        write_json_atomic(summary_path, summary)
+    summary["runs"] = infos
+    print(f"optimized {done} and skipped {skipped} (already done) sequence-method pairs"
+          + (f", left {claimed} to another run computing them" if claimed else "")
+          + f" in {summary['seconds']:.1f} s -> {results_dir}")
     if cfg.evaluate and n == 1 and scenes and scenes[0].has_gt:
         from .eval.report import evaluate_results, write_report
 
         report = evaluate_results(scenes, results_dir, groups=list(cfg.dataset.metrics), eval_cfg=cfg.eval,
                                   joints=str(cfg.dataset.eval_joints), body=body, methods=list(methods))
         report["dataset"] = str(cfg.dataset.name)
-        md, _ = write_report(report, results_dir.parent, title=f"glamr on {cfg.dataset.name}")
+        with output_key("results_dir"):
+            md, _ = write_report(report, results_dir, title=f"glamr on {cfg.dataset.name}")
         print(md.read_text().split("\n## ")[0])
         print(f"metrics: {md}")
         summary["report"] = report

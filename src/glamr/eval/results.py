@@ -27,9 +27,10 @@ from typing import Any
 import numpy as np
 
 from ..utils.errors import UserError
-from ..utils.io import save_npz_atomic
+from ..utils.io import safe_name, save_npz_atomic
 
-__all__ = ["ResultRecord", "ResultFormatError", "save_result", "load_result", "result_from_scene", "list_methods"]
+__all__ = ["ResultRecord", "ResultFormatError", "save_result", "load_result", "result_from_scene", "list_methods",
+           "with_safe_names"]
 
 
 class ResultFormatError(UserError, ValueError):
@@ -148,3 +149,26 @@ def list_methods(results_dir: str | os.PathLike) -> list[str]:
     """Method folders of ``results_dir`` that hold at least one ``.npz`` result file, sorted."""
     d = Path(results_dir)
     return sorted(p.name for p in d.iterdir() if p.is_dir() and any(p.glob("*.npz")))
+
+
+def with_safe_names(scenes: list[Any], where: str = "dataset") -> list[Any]:
+    """The scene records with names that are plain file names (:func:`glamr.utils.io.safe_name`): a result
+    file is ``<results>/<method>/<name>.npz``, so a name such as ``../../x`` must not reach a path. Usual
+    names are unchanged; two scenes whose names give one file name are a UserError naming both."""
+    import dataclasses
+
+    out, seen = [], {}
+    for sc in scenes:
+        name = safe_name(sc.name)
+        if name in seen:
+            raise UserError(f"{where}: scenes {seen[name]!r} and {sc.name!r} would share the result file "
+                            f"{name}.npz; give every scene its own name")
+        seen[name] = sc.name
+        if name != sc.name:
+            import logging
+
+            logging.getLogger(__name__).warning("%s: scene name %r is not a plain file name; its results are "
+                                                "<method>/%s.npz", where, sc.name, name)
+            sc = dataclasses.replace(sc, name=name)
+        out.append(sc)
+    return out

@@ -89,8 +89,14 @@ class ViserConfig:
 @dataclass
 class VideoConfig:
     task_name: str = "video"
-    video_stem: str = "video"
-    out_dir: str = "outputs/video/video"
+    # what to run (python demo.py, conf/demo.yaml); neither video nor videos: the synthetic chain
+    video: Optional[str] = None  # one video file, its name taken literally
+    videos: Optional[str] = None  # a folder: every video file in it, each into its own output folder
+    retrain: bool = False  # synthetic chain: train the networks even if ckpt_dir holds them
+    ckpt_dir: str = "checkpoints"  # synthetic chain: where the trained networks go
+    scenes: Optional[int] = None  # synthetic chain: test scenes to optimize (null: 6, or 2 with quick)
+    quick: bool = False  # synthetic chain: one short epoch per network, optim=fast, 2 scenes
+    out_dir: Optional[str] = None  # null: <paths.log_dir>/video/<the video's file name without extension>
     fov_deg: float = 60.0
     focal: Optional[float] = None
     capture_fps: Optional[float] = None

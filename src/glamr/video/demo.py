@@ -37,10 +37,9 @@ from ..utils.io import write_json_atomic
 
 log = logging.getLogger(__name__)
 
-__all__ = ["run_video", "compose_video_config", "STAGES"]
+__all__ = ["run_video", "run_video_config", "compose_video_config", "video_out_dir", "STAGES"]
 
 STAGES = ("track", "pose", "optimize", "export")
-ROOT = Path(__file__).resolve().parents[3]
 
 _TRAIN = {
     "infiller_ckpt": ["model=infiller", "experiment=infiller_cpu"],
@@ -48,29 +47,30 @@ _TRAIN = {
 }
 
 
-def compose_video_config(overrides: Sequence[str] = (), video_stem: str = "video"):
-    """``conf/video.yaml`` composed with ``overrides`` (Hydra's compose API; a bad key is a UserError)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
+def compose_video_config(overrides: Sequence[str] = ()):
+    """``conf/video.yaml`` composed with ``overrides`` (a bad key or value is a UserError naming it)."""
     from omegaconf import OmegaConf
 
-    from ..config import config_dir, register_configs
-    from .config import register
+    from ..config import compose
 
-    register_configs()
-    register()
-    GlobalHydra.instance().clear()
-    ov = [f"video_stem={video_stem}", *overrides]
     try:
-        with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
-            cfg = compose(config_name="video", overrides=ov)
+        cfg = compose("video", list(overrides))
     except Exception as e:  # noqa: BLE001 - Hydra's override/validation errors are the user's to fix
         msg = str(e).strip().splitlines()
         raise UserError(f"bad setting: {' '.join(m.strip() for m in msg if m.strip())}") from None
-    finally:
-        GlobalHydra.instance().clear()
     OmegaConf.set_struct(cfg, True)
     return cfg
+
+
+def video_out_dir(cfg: Any, video: Path) -> Path:
+    """``out_dir``, or ``<paths.log_dir>/video/<file name without extension>``: the name is used literally
+    (any characters; only a name that is not a folder name, such as ``..``, becomes ``video``)."""
+    if cfg.get("out_dir"):
+        return Path(str(cfg.out_dir)).expanduser()
+    stem = video.stem
+    if stem in ("", ".", "..") or "/" in stem or "\x00" in stem:
+        stem = "video"
+    return Path(str(cfg.paths.log_dir)) / "video" / stem
 
 
 def _sig(*parts: Any) -> str:
@@ -106,11 +106,11 @@ class _Stages:
 
 def _train_network(cfg: Any, key: str) -> None:
     path = Path(str(cfg[key]))
-    cmd = [sys.executable, "train.py", *_TRAIN[key], f"export_ckpt={path.resolve()}", "logger=csv"]
+    cmd = [sys.executable, "-m", "glamr.train", *_TRAIN[key], f"export_ckpt={path.resolve()}", "logger=csv"]
     print(f"==> {path} is missing: training it first (train_missing=false to stop instead)\n    "
           + " ".join(cmd), flush=True)
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
-    rc = subprocess.call(cmd, cwd=str(ROOT), env=env)
+    rc = subprocess.call(cmd, env=env)
     if rc != 0 or not path.is_file():
         raise UserError(f"training {key} failed (exit {rc}); rerun the command above to see why")
 
@@ -179,14 +179,25 @@ def _capture_fps(cfg: Any, stream_fps: float) -> float:
 
 
 def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[str, Any]:
-    """Run every stage on one video; returns the summary (also written to ``<out_dir>/summary.json``)."""
+    """Run every stage on one video; returns the summary (also written to ``<out_dir>/summary.json``).
+    ``video_path`` is taken literally (any characters); ``overrides`` are conf/video.yaml settings."""
+    return run_video_config(video_path, compose_video_config(list(overrides)))
+
+
+def run_video_config(video_path: str | os.PathLike, cfg: Any) -> dict[str, Any]:
+    """:func:`run_video` with an already composed video config (``python demo.py`` hands over its own)."""
+    from ..utils.console import filtered_stderr
+
+    with filtered_stderr():  # MediaPipe's native W0000 / TFLite lines stay off the console
+        return _run_video(Path(video_path).expanduser(), cfg)
+
+
+def _run_video(video: Path, cfg: Any) -> dict[str, Any]:
     import torch
 
     from .detect import require_video_extra
 
     t_start = time.perf_counter()
-    video = Path(video_path).expanduser()
-    cfg = compose_video_config(list(overrides), video_stem=video.stem or "video")
     require_video_extra()
 
     from ..body import build_body_model
@@ -202,8 +213,9 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     torch.manual_seed(int(cfg.seed))
     timings: dict[str, float] = {}
     info = probe_video(video)  # unreadable file -> one line
-    out = Path(str(cfg.out_dir))
-    out.mkdir(parents=True, exist_ok=True)
+    from ..utils.io import ensure_writable_dir
+
+    out = ensure_writable_dir(video_out_dir(cfg, video), "out_dir")
     stages = _Stages(out, cfg.redo)
     print(f"{video}: {info.num_frames} frames, {info.width}x{info.height}, {info.fps:.3f} fps -> {out}", flush=True)
     fps = _capture_fps(cfg, info.fps)

@@ -126,6 +126,9 @@ class VideoWriter:
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".mp4", dir=self.path.parent)
+        from ..utils.io import file_mode
+
+        os.fchmod(fd, file_mode())  # the umask's mode, not mkstemp's 0600
         os.close(fd)
         self._tmp = Path(tmp)
         self._container = av.open(str(self._tmp), mode="w", format="mp4")
