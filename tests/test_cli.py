@@ -30,3 +30,57 @@ def test_missing_smpl_files_one_line_exit_2(tmp_path):
     err = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(err) == 1 and "body.model_path" in err[0] and "smpl.is.tue.mpg.de" in err[0]
     assert "Traceback" not in r.stderr
+
+
+# ------------------------------------------------------------------------------------------------ demo.py
+def test_demo_is_a_hydra_app_help_and_cfg_do_not_train(tmp_path):
+    r = run("demo.py", "--help", tmp_path=tmp_path)
+    assert r.returncode == 0 and "== Config ==" in r.stdout and "videos: null" in r.stdout
+    assert "==> 1/3" not in r.stdout and not (tmp_path / "train").exists()
+    r = run("demo.py", "--cfg", "job", "quick=true", "fov_deg=45", tmp_path=tmp_path)
+    assert r.returncode == 0 and "quick: true" in r.stdout and "fov_deg: 45" in r.stdout and "==> 1/3" not in r.stdout
+    r = run("demo.py", "vidoe=clip.mp4", tmp_path=tmp_path)
+    assert r.returncode != 0 and "vidoe" in r.stderr and "==> 1/3" not in r.stdout
+
+
+def test_help_does_not_offer_schema_nodes(tmp_path):
+    r = run("optimize.py", "--help", tmp_path=tmp_path)
+    assert r.returncode == 0 and "body: skeleton, smpl" in r.stdout and "dataset: 3dpw, dynamic_h36m" in r.stdout
+    assert "_schema" not in r.stdout
+
+
+def test_demo_empty_video_is_one_line_and_runs_nothing(tmp_path):
+    r = run("demo.py", "video=", tmp_path=tmp_path)
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(err) == 1 and "video= is empty" in err[0]
+    assert "==> 1/3" not in r.stdout and not (tmp_path / "demo" / "results").exists()
+
+
+def test_demo_takes_video_names_literally(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from glamr.config import compose
+    from glamr.demo import literal_file_args
+    from glamr.video.demo import video_out_dir
+
+    monkeypatch.setenv("GLAMR_TEST_SECRET", "expanded")
+    for name in ("it's, [a]=ü.mp4", "x${oc.env:GLAMR_TEST_SECRET}.mp4", "back\\slash\\${y}.mp4", "名前 (1).mov",
+                 "a,b.mp4", "end\\"):
+        cfg = compose("demo", literal_file_args([f"video={tmp_path}/{name}", f"paths.log_dir={tmp_path}"]))
+        assert cfg.video == f"{tmp_path}/{name}"
+        assert video_out_dir(cfg, Path(cfg.video)) == tmp_path / "video" / Path(name).stem
+    # under -m the comma is Hydra's sweep separator, as documented
+    assert literal_file_args(["-m", "video=a.mp4,b.mp4"]) == ["-m", "video=a.mp4,b.mp4"]
+
+
+def test_demo_multirun_one_failed_video_does_not_stop_the_others(tmp_path):
+    r = run("demo.py", "-m", f"video={tmp_path}/first.mp4,{tmp_path}/second.mp4", f"hydra.sweep.dir={tmp_path}/sw",
+            tmp_path=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "first.mp4: no such video file" in r.stderr and "second.mp4: no such video file" in r.stderr
+
+
+def test_readme_http_server_listens_on_localhost_only():
+    text = (REPO / "README.md").read_text()
+    uses = [ln for ln in text.splitlines() if "http.server" in ln]
+    assert uses and all("--bind 127.0.0.1" in ln for ln in uses)
