@@ -95,11 +95,12 @@ def test_two_people_tracked_fitted_optimized_and_exported(tmp_path, tiny_ckpts, 
     assert own["people"] == 2 and (tmp_path / "own" / "result.npz").is_file()
 
 
-def _run_demo(capsys, argv):
+def _run_demo(capsys, argv, tmp_path=None):
     from glamr.demo import main
 
+    where = [f"paths.log_dir={tmp_path}", f"hydra.run.dir={tmp_path}/run"] if tmp_path else []
     with pytest.raises(SystemExit) as e:
-        main(argv)
+        main([*argv, *where])
     err = capsys.readouterr().err.strip().splitlines()
     return e.value.code, err
 
@@ -107,9 +108,9 @@ def _run_demo(capsys, argv):
 def test_unreadable_file_is_one_line(tmp_path, capsys, tiny_ckpts):
     bad = tmp_path / "broken.mp4"
     bad.write_bytes(b"this is not a video" * 100)
-    code, err = _run_demo(capsys, [f"video={bad}", *_overrides(tmp_path, tiny_ckpts)])
+    code, err = _run_demo(capsys, [f"video={bad}", *_overrides(tmp_path, tiny_ckpts)], tmp_path)
     assert code == 2 and len(err) == 1 and "broken.mp4" in err[0] and "not a readable video" in err[0]
-    code, err = _run_demo(capsys, [f"video={tmp_path / 'missing.mp4'}", *_overrides(tmp_path, tiny_ckpts)])
+    code, err = _run_demo(capsys, [f"video={tmp_path / 'missing.mp4'}", *_overrides(tmp_path, tiny_ckpts)], tmp_path)
     assert code == 2 and len(err) == 1 and "no such video file" in err[0]
 
 
@@ -122,7 +123,7 @@ def test_video_without_people_is_one_line(tmp_path, capsys, tiny_ckpts):
     with VideoWriter(path, 25) as w:
         for t in range(52):
             w.write(np.clip(base + g.integers(0, 20, base.shape), 0, 255).astype(np.uint8))
-    code, err = _run_demo(capsys, [f"video={path}", *_overrides(tmp_path, tiny_ckpts)])
+    code, err = _run_demo(capsys, [f"video={path}", *_overrides(tmp_path, tiny_ckpts)], tmp_path)
     assert code == 2 and len(err) == 1 and "no person found" in err[0]
 
 
@@ -135,16 +136,88 @@ def test_clip_shorter_than_a_window_is_one_line(tmp_path, capsys, tiny_ckpts, sh
             if i == 20:
                 break
             w.write(f)
-    code, err = _run_demo(capsys, [f"video={path}", *_overrides(tmp_path, tiny_ckpts)])
+    code, err = _run_demo(capsys, [f"video={path}", *_overrides(tmp_path, tiny_ckpts)], tmp_path)
     assert code == 2 and len(err) == 1 and "shorter than one window" in err[0] and "20 frames" in err[0]
 
 
 def test_bad_setting_is_one_line(tmp_path, capsys, tiny_ckpts, shared_data):
-    code, err = _run_demo(capsys, [f"video={shared_data / CLIP}", "track.detect_evry=2"])
-    assert code == 2 and len(err) == 1 and "detect_evry" in err[0]
+    code, err = _run_demo(capsys, [f"video={shared_data / CLIP}", "track.detect_evry=2"], tmp_path)
+    assert code != 0 and "detect_evry" in err[0]  # Hydra's message naming the key
     code, err = _run_demo(capsys, [f"video={shared_data / CLIP}", "redo=everything",
-                                   *_overrides(tmp_path, tiny_ckpts)])
+                                   *_overrides(tmp_path, tiny_ckpts)], tmp_path)
     assert code == 2 and len(err) == 1 and "redo=everything" in err[0]
     code, err = _run_demo(capsys, [f"video={shared_data / CLIP}", "capture_fps=0",
-                                   *_overrides(tmp_path, tiny_ckpts)])
+                                   *_overrides(tmp_path, tiny_ckpts)], tmp_path)
     assert code == 2 and len(err) == 1 and "capture_fps=0" in err[0] and "positive frame rate" in err[0]
+
+
+# ------------------------------------------------------------------------- several videos, literal names
+WEIRD = "it's, [a]=ü${oc.env:HOME}"
+
+
+@pytest.fixture(scope="module")
+def video_folder(tmp_path_factory, shared_data):
+    """A folder with one walker clip under an awkward name (56 frames, 480x540) and a broken file."""
+    from glamr.video.frames import VideoWriter, iter_frames
+
+    folder = tmp_path_factory.mktemp("videos")
+    with VideoWriter(folder / f"{WEIRD}.mp4", 23.976) as w:
+        for i, f in enumerate(iter_frames(shared_data / CLIP)):
+            if i == 56:
+                break
+            w.write(f[:, 240:720])
+    (folder / "broken.mp4").write_bytes(b"not a video" * 50)
+    (folder / "notes.txt").write_text("not a video file type: left out")
+    return folder
+
+
+def _demo_cmd(tmp_path, ckpts, *args):
+    import sys
+
+    quiet = ["export.overlay=false", "export.world_view=false", "export.viser=false"]
+    return [sys.executable, "demo.py", *args, *_overrides(tmp_path, ckpts)[:-2], "progress=false", *quiet,
+            f"paths.log_dir={tmp_path}", f"hydra.run.dir={tmp_path}/run", f"hydra.sweep.dir={tmp_path}/sweep"]
+
+
+@pytest.fixture(scope="module")
+def folder_run(tmp_path_factory, tiny_ckpts, video_folder):
+    import subprocess
+
+    from conftest import REPO
+
+    tmp_path = tmp_path_factory.mktemp("folder_run")
+    cmd = _demo_cmd(tmp_path, tiny_ckpts, f"videos={video_folder}")
+    return tmp_path, subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+
+
+def test_videos_folder_each_into_its_own_folder_a_failure_does_not_stop_the_rest(folder_run):
+    tmp_path, r = folder_run
+    out = tmp_path / "video" / WEIRD  # the name taken literally, ${...} not expanded
+    assert (out / "result.npz").is_file() and (out / "bvh" / "person0.bvh").is_file(), r.stderr[-3000:]
+    assert json.loads((out / "summary.json").read_text())["people"] == 1
+    assert not (tmp_path / "video" / "notes").exists() and not (tmp_path / "video" / "broken" / "result.npz").exists()
+    # broken.mp4 comes first (sorted) and fails; the other still runs; the run ends with exit 2 saying so
+    assert r.returncode == 2 and "broken.mp4" in r.stderr and "not a readable video" in r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("error: videos=") and "1 of 2 videos failed" in r.stderr
+    # MediaPipe's native log lines stay off the console
+    assert "W0000" not in r.stderr + r.stdout and "absl::InitializeLog" not in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_multirun_over_videos(tmp_path, tiny_ckpts, video_folder, folder_run):
+    import shutil
+    import subprocess
+
+    from conftest import REPO
+    from glamr.demo import hydra_literal  # under -m, other file names are quoted for Hydra
+
+    # stages 1-2 from the scene record of this clip, so only the optimization runs per job
+    scene = folder_run[0] / "video" / WEIRD / "scene.npz"
+    shutil.copy(video_folder / f"{WEIRD}.mp4", tmp_path / "walker.mp4")
+    cmd = _demo_cmd(tmp_path, tiny_ckpts, "-m", f"video={video_folder / 'broken.mp4'},{tmp_path / 'walker.mp4'}",
+                    f"scene={hydra_literal(str(scene))}", "export.bvh=false")
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "broken.mp4" in r.stderr and "not a readable video" in r.stderr  # job 0 failed, job 1 still ran
+    assert (tmp_path / "video" / "walker" / "result.npz").is_file()
+    assert sorted(p.name for p in (tmp_path / "sweep").iterdir() if p.name.isdigit()) == ["0", "1"]

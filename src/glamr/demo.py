@@ -116,15 +116,9 @@ def video_files(folder: Path) -> list[Path]:
 
 
 def _one_video(video: Path, cfg: DictConfig, out_dir: Path | None = None) -> dict[str, Any]:
-    from omegaconf import OmegaConf
-
     from .video.demo import run_video_config
 
-    if out_dir is not None:
-        cfg = cfg.copy()
-        OmegaConf.set_struct(cfg, False)
-        cfg.out_dir = str(out_dir)
-    return run_video_config(video, cfg)
+    return run_video_config(video, cfg, out_dir)  # a path, never parsed as a config value
 
 
 def run_videos(cfg: DictConfig) -> dict[str, str]:

@@ -184,15 +184,17 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     return run_video_config(video_path, compose_video_config(list(overrides)))
 
 
-def run_video_config(video_path: str | os.PathLike, cfg: Any) -> dict[str, Any]:
-    """:func:`run_video` with an already composed video config (``python demo.py`` hands over its own)."""
+def run_video_config(video_path: str | os.PathLike, cfg: Any, out_dir: str | os.PathLike | None = None
+                     ) -> dict[str, Any]:
+    """:func:`run_video` with an already composed video config (``python demo.py`` hands over its own);
+    ``out_dir`` (a path, taken literally) instead of :func:`video_out_dir`."""
     from ..utils.console import filtered_stderr
 
     with filtered_stderr():  # MediaPipe's native W0000 / TFLite lines stay off the console
-        return _run_video(Path(video_path).expanduser(), cfg)
+        return _run_video(Path(video_path).expanduser(), cfg, None if out_dir is None else Path(out_dir))
 
 
-def _run_video(video: Path, cfg: Any) -> dict[str, Any]:
+def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     import torch
 
     from .detect import require_video_extra
@@ -215,7 +217,7 @@ def _run_video(video: Path, cfg: Any) -> dict[str, Any]:
     info = probe_video(video)  # unreadable file -> one line
     from ..utils.io import ensure_writable_dir
 
-    out = ensure_writable_dir(video_out_dir(cfg, video), "out_dir")
+    out = ensure_writable_dir(out_dir if out_dir is not None else video_out_dir(cfg, video), "out_dir")
     stages = _Stages(out, cfg.redo)
     print(f"{video}: {info.num_frames} frames, {info.width}x{info.height}, {info.fps:.3f} fps -> {out}", flush=True)
     fps = _capture_fps(cfg, info.fps)
