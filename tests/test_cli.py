@@ -84,3 +84,32 @@ def test_readme_http_server_listens_on_localhost_only():
     text = (REPO / "README.md").read_text()
     uses = [ln for ln in text.splitlines() if "http.server" in ln]
     assert uses and all("--bind 127.0.0.1" in ln for ln in uses)
+
+
+def test_demo_synthetic_chain_commands_follow_the_config(tmp_path, monkeypatch, capsys):
+    """What `make demo` runs, step by step, from conf/demo.yaml's synthetic-chain keys (the steps are
+    recorded here instead of run: each is a full training / optimization)."""
+    import glamr.demo as demo
+    from glamr.config import compose
+
+    cmds = []
+    monkeypatch.setattr(demo, "_run", lambda cmd, what: cmds.append(cmd[1:]))
+    ckpt = tmp_path / "ck"
+    demo.synthetic_chain(compose("demo", [f"ckpt_dir={ckpt}", "quick=true", "scenes=3"]))
+    assert [c[:3] for c in cmds] == [["-m", "glamr.train", "model=infiller"], ["-m", "glamr.train", "model=traj_pred"],
+                                     ["-m", "glamr.optimize", f"infiller_ckpt={ckpt}/infiller.ckpt"]]
+    assert "trainer.max_epochs=1" in cmds[0] and f"export_ckpt={ckpt}/traj_pred.ckpt" in cmds[1]
+    assert {"dataset.num_sequences=3", "optim=fast", "results_dir=outputs/demo/results", "overwrite=true"} <= set(
+        cmds[2])
+    assert "outputs/demo/results/metrics.md" in capsys.readouterr().out
+    # make demo's defaults: 6 scenes, full schedule; trained networks in ckpt_dir are reused unless retrain
+    ckpt.mkdir()
+    (ckpt / "infiller.ckpt").write_bytes(b"x")
+    (ckpt / "traj_pred.ckpt").write_bytes(b"x")
+    cmds.clear()
+    demo.synthetic_chain(compose("demo", [f"ckpt_dir={ckpt}", f"paths.log_dir={tmp_path}/logs"]))
+    assert len(cmds) == 1 and "dataset.num_sequences=6" in cmds[0] and "optim=fast" not in cmds[0]
+    assert f"results_dir={tmp_path}/logs/demo/results" in cmds[0] and f"paths.log_dir={tmp_path}/logs" in cmds[0]
+    cmds.clear()
+    demo.synthetic_chain(compose("demo", [f"ckpt_dir={ckpt}", "retrain=true"]))
+    assert len(cmds) == 3
