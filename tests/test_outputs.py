@@ -178,6 +178,25 @@ def test_killed_run_is_resumed_without_loss(tmp_path, scenes_and_cfg):
     assert not list((results / "cam_only").glob(".*"))
 
 
+def test_terminated_run_releases_its_claim(tmp_path, scenes_and_cfg):
+    """SIGTERM (a scheduler's time limit) releases the claim, so a rerun on another host need not wait."""
+    import signal
+
+    _, cache = scenes_and_cfg
+    results = tmp_path / "a" / "results"
+    cmd = [sys.executable, "optimize.py", "dataset.num_sequences=2", "dataset.seconds=[3.0,4.0]",
+           "dataset.people=[1,1]", "run=[cam_only]", "progress=false", "optim=fast", "evaluate=false",
+           f"paths.cache_dir={cache}/cache", f"paths.log_dir={tmp_path}", f"results_dir={results}"]
+    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 150
+    while time.time() < deadline and not list((results / "cam_only").glob(".*.claim")):
+        time.sleep(0.05)
+    assert list((results / "cam_only").glob(".*.claim"))
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=60) != 0
+    assert not list((results / "cam_only").glob(".*.claim"))
+
+
 # -------------------------------------------------------------------------------- unwritable outputs
 @pytest.fixture(scope="module")
 def results_folder(tmp_path_factory):

@@ -99,6 +99,7 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
     infos: dict[str, dict[str, Any]] = {}
     t0 = time.perf_counter()
     claims = Claims(float(cfg.claim_stale_s))
+    restore = _release_on_sigterm()
     jobs = [(sc, name, spec) for sc in mine for name, spec in methods.items()]
     bar = tqdm(jobs, desc="optimize", disable=not cfg.progress, dynamic_ncols=True)
     try:
@@ -136,6 +137,7 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
             done += 1
     finally:
         claims.release_all()
+        restore()
     summary: dict[str, Any] = {"results_dir": str(results_dir), "optimized": done, "skipped": skipped,
                                "claimed_by_other_runs": claimed, "seconds": round(time.perf_counter() - t0, 2),
                                "runs": infos}
@@ -164,6 +166,22 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
         print(f"metrics: {md}")
         summary["report"] = report
     return summary
+
+
+def _release_on_sigterm() -> Any:
+    """SIGTERM (a scheduler's time limit, ``kill``) unwinds like Ctrl-C, so the run's claims are released
+    for the next run on any host; returns the function that puts the previous handler back."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def stop(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    return lambda: signal.signal(signal.SIGTERM, previous)
 
 
 @report_user_errors
