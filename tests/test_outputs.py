@@ -281,3 +281,17 @@ def test_optimize_results_dir_that_is_a_file_is_one_line(tmp_path):
     err = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(err) == 1 and "taken" in err[0] and "results_dir=" in err[0]
     assert (tmp_path / "taken").read_text() == "x"
+
+
+def test_scene_cache_keeps_names_from_data_inside_its_folder(tmp_path, scenes_and_cfg, monkeypatch):
+    import glamr.scenes.datasets as datasets
+    from glamr.utils.io import safe_name
+
+    scenes, _ = scenes_and_cfg
+    evil = [dataclasses.replace(scenes[0], name="../../escaped")]
+    monkeypatch.setattr(datasets, "_build", lambda *a, **k: list(evil))
+    cfg = compose("optimize", ["dataset.num_sequences=1", f"paths.cache_dir={tmp_path}/cache"], output_dir=tmp_path)
+    folder = datasets.prepare_scenes(cfg.dataset, cfg.body, None)
+    assert sorted(p.name for p in folder.glob("*.npz")) == [f"{safe_name('../../escaped')}.npz"]
+    assert not list(tmp_path.rglob("escaped.npz"))
+    assert [sc.name for sc in datasets.load_dataset(cfg.dataset, cfg.body, None)] == ["../../escaped"]

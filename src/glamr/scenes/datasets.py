@@ -20,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..config import to_plain as _plain
 from ..utils.errors import MissingFileError, UserError
-from ..utils.io import write_json_atomic
+from ..utils.io import safe_name, write_json_atomic
 from .record import FORMAT_VERSION, SceneRecord, load_scene, save_scene
 
 __all__ = ["prepare_scenes", "load_dataset", "dataset_key", "default_motion_fn", "GENERATOR_VERSION"]
@@ -135,7 +135,7 @@ def prepare_scenes(
     t0 = time.perf_counter()
     scenes = _build(cfg, body_cfg, data_cfg, motion_fn)
     for sc in scenes:
-        save_scene(sc, out / f"{sc.name}.npz")
+        save_scene(sc, out / f"{safe_name(sc.name)}.npz")  # a name from data is never a path
     write_json_atomic(index, {"dataset": _plain(cfg), "body": _plain(body_cfg), "data": _plain(data_cfg),
                               "sequences": [s.name for s in scenes], "key": key,
                               "seconds": round(time.perf_counter() - t0, 3)})
@@ -150,7 +150,7 @@ def load_dataset(cfg_dataset: Any, body_cfg: Any = None, data_cfg: Any = None, m
     index = folder / "index.json"
     if index.is_file():
         names = json.loads(index.read_text())["sequences"]
-        scenes = [load_scene(folder / f"{n}.npz") for n in names]
+        scenes = [load_scene(folder / f"{safe_name(n)}.npz") for n in names]
     else:
         scenes = [load_scene(p) for p in sorted(folder.glob("*.npz"))]
     for note in dict.fromkeys(n for sc in scenes for n in sc.meta.get("notes", []) if "SIMULATED" in n):
