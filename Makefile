@@ -6,7 +6,8 @@ BIN := $(VENV)/bin
 TORCH_VERSION ?= 2.13.0
 TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
 STAMP := $(VENV)/.glamr-installed
-EXTRAS ?= dev,video
+# the tests exercise every optional feature: smplx (body=smpl) and wandb (logger=wandb) included
+EXTRAS ?= dev,video,smpl,wandb
 
 .PHONY: setup demo test bench clean
 

@@ -6,7 +6,7 @@ defaults:
   - data: synthetic
   - model: infiller
   - trainer: cpu
-  - logger: wandb
+  - logger: csv
   - callbacks: default
   - hydra: default
   - experiment: null
@@ -17,7 +17,8 @@ tags: []
 seed: 42
 train: true
 test: true
-# resume a training from a Lightning checkpoint (continues from its global step)
+# a glamr checkpoint: with train=true the fit resumes from it (its global step); with train=false it is
+# the network that is tested. Its model settings must be this config's (else one line says what differs).
 ckpt_path: null
 # also copy the best checkpoint here when training ends (null: keep it only in the run folder)
 export_ckpt: null

@@ -1,5 +1,6 @@
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  # save_last: last.ckpt is the state after the latest epoch, improving or not (glamr.utils.checkpoint)
+  _target_: glamr.utils.checkpoint.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: "best-{epoch:03d}"
   monitor: ${model.monitor}

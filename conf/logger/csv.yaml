@@ -1,3 +1,4 @@
+# The default logger: metrics.csv under the run folder, needs no extra package
 csv:
   _target_: lightning.pytorch.loggers.csv_logs.CSVLogger
   save_dir: ${paths.output_dir}

@@ -39,11 +39,9 @@ def load_network(cfg: DictConfig, key: str) -> Any:
         from .models.infiller import InfillerModule as cls
     else:
         from .models.traj_pred import TrajPredModule as cls
-    try:
-        model = cls.load_from_checkpoint(str(path), map_location="cpu", weights_only=False)
-    except Exception as e:  # noqa: BLE001 - a wrong or corrupt file is the user's to fix
-        raise UserError(f"{path}: cannot load as {cls.__name__} ({type(e).__name__}: {e}); set {key}=...") from None
-    return model.eval()
+    from .utils.checkpoint import load_module
+
+    return load_module(cls, path, key).eval()  # read with weights_only=True: a refused file is one line
 
 
 def selected_methods(cfg: DictConfig) -> dict[str, Any]:

@@ -60,10 +60,28 @@ def is_multirun() -> bool:
 
 
 def train(cfg: DictConfig) -> dict[str, float]:
-    """Fit (and test) from a composed config; returns the logged metrics as floats."""
+    """Fit (and test) from a composed config; returns the logged metrics as floats.
+
+    ``ckpt_path`` resumes a fit (``train=true``) or names the network to score (``train=false``, which
+    needs it); either way the checkpoint is read without running code and its model settings must be the
+    config's (else one line names the differing keys and the command that matches the checkpoint).
+    """
     import lightning as L
     import torch
 
+    from .utils.checkpoint import FREE_KEYS, check_model_config, read_checkpoint, safe_loading
+    from .utils.logs import tame_lightning_logging
+
+    tame_lightning_logging()
+    ckpt = cfg.get("ckpt_path")
+    if not cfg.train and cfg.test and not ckpt:
+        raise UserError("train=false tests a trained network: set ckpt_path=... to its checkpoint "
+                        "(a run's checkpoints/best-*.ckpt or last.ckpt)")
+    if ckpt:
+        scoring = not cfg.train
+        check_model_config(read_checkpoint(ckpt), ckpt, cfg.model, what="score" if scoring else "resume",
+                           current_overrides=_overrides(), extra=["train=false"] if scoring else None,
+                           free=(*FREE_KEYS, *_SCORING_FREE_EXTRA) if scoring else FREE_KEYS)
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     torch.set_float32_matmul_precision("high")
     out_dir = Path(cfg.paths.output_dir)
@@ -77,17 +95,16 @@ def train(cfg: DictConfig) -> dict[str, float]:
     trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
 
     metrics: dict[str, float] = {}
+    scored = None
     try:
-        if cfg.train:
-            ckpt = cfg.get("ckpt_path")
-            if ckpt and not Path(ckpt).is_file():
-                raise UserError(f"{ckpt} not found: set ckpt_path=... to a Lightning checkpoint (e.g. a run's last.ckpt)")
-            trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt)
-            metrics.update(_floats(trainer.callback_metrics))
-        if cfg.test and not trainer.fast_dev_run:
-            best = _best_checkpoint(trainer)
-            trainer.test(model=model, datamodule=datamodule, ckpt_path=best if best else None, weights_only=False)
-            metrics.update(_floats(trainer.callback_metrics))
+        with safe_loading():
+            if cfg.train:
+                trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt, weights_only=True)
+                metrics.update(_floats(trainer.callback_metrics))
+            if cfg.test and not trainer.fast_dev_run:
+                scored = _best_checkpoint(trainer) if cfg.train else str(ckpt)
+                trainer.test(model=model, datamodule=datamodule, ckpt_path=scored, weights_only=True)
+                metrics.update(_floats(trainer.callback_metrics))
         best = _best_checkpoint(trainer)
         if trainer.is_global_zero:  # under DDP (strategy=ddp, Slurm) every rank runs this: one writes
             if best and cfg.get("export_ckpt"):
@@ -97,13 +114,18 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 shutil.copyfile(best, tmp)
                 tmp.replace(dst)
                 log.info("exported %s -> %s", best, dst)
-            summary = {"metrics": metrics, "best_ckpt": best, "output_dir": str(out_dir),
+            summary = {"metrics": metrics, "best_ckpt": best, "tested_ckpt": scored, "output_dir": str(out_dir),
                        "overrides": _overrides()}
             write_json_atomic(out_dir / "metrics.json", summary)
     finally:
         for lg in loggers:
             _close_logger(lg)
     return metrics
+
+
+# model settings that may differ from the checkpoint's: when resuming, the evaluation-only ones
+# (glamr.utils.checkpoint.FREE_KEYS); when scoring, these and the optimizer, which a test never uses
+_SCORING_FREE_EXTRA = ("optimizer",)
 
 
 def _overrides() -> list[str]:
@@ -142,7 +164,7 @@ def _close_logger(lg: Any) -> None:
             import wandb
 
             if wandb.run is not None:
-                wandb.finish(quiet=True)
+                wandb.finish()
         except Exception:  # noqa: BLE001
             pass
 

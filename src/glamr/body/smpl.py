@@ -9,7 +9,7 @@ from pathlib import Path
 
 import torch
 
-from ..utils.errors import MissingFileError
+from ..utils.errors import MissingFileError, UserError
 from .base import BodyModel, BodyOutput
 from .joints import NUM_JOINTS
 
@@ -40,7 +40,11 @@ class SMPLBodyModel(BodyModel):
 
     def __init__(self, model_path: str | Path, gender: str = "neutral", num_betas: int = 10) -> None:
         super().__init__()
-        import smplx  # deferred: importing it is slow-ish and only this backend needs it
+        try:
+            import smplx  # deferred: importing it is slow-ish and only this backend needs it
+        except ModuleNotFoundError:
+            raise UserError("body=smpl needs the smplx package: pip install 'glamr[smpl]' "
+                            "(or use body=skeleton, which needs nothing)") from None
 
         path = resolve_smpl_file(model_path, gender)
         self.layer = smplx.SMPLLayer(model_path=str(path), gender=gender, num_betas=num_betas)
