@@ -77,7 +77,7 @@ def test_fit_resume_and_reload(cfg_factory, tmp_path, model):
         assert {"test/seq_pos_err", "test/seq_straight_pos_err", "test/seq_still_pos_err"} <= set(metrics)
     ckpt = _last_ckpt(tmp_path)
     assert ckpt.is_file() and any(p.name.startswith("best-") for p in ckpt.parent.iterdir())
-    steps = torch.load(ckpt, weights_only=False)["global_step"]
+    steps = torch.load(ckpt, weights_only=True)["global_step"]
     assert steps == 2
 
     # resume: continues at the saved step and runs only the remaining epoch
@@ -85,7 +85,7 @@ def test_fit_resume_and_reload(cfg_factory, tmp_path, model):
     cfg2 = compose("train", _overrides(model, ["trainer.max_epochs=2", f"ckpt_path={ckpt}", "test=false"]),
                    output_dir=out2)
     train(cfg2)
-    state = torch.load(_last_ckpt(out2), weights_only=False)
+    state = torch.load(_last_ckpt(out2), weights_only=True)
     assert state["global_step"] == 4 and state["epoch"] == 1
     rows = list(csv.DictReader(open(next(out2.rglob("metrics.csv")))))
     assert {r["epoch"] for r in rows if r.get(monitor)} == {"1"}
@@ -106,7 +106,7 @@ def test_fit_resume_and_reload(cfg_factory, tmp_path, model):
 
         ya, yb = predict_trajectory(a, pose, seed=3)["psi"], predict_trajectory(b, pose, seed=3)["psi"]
     assert torch.equal(ya, yb)
-    sd = torch.load(_last_ckpt(out2), weights_only=False)["state_dict"]
+    sd = torch.load(_last_ckpt(out2), weights_only=True)["state_dict"]
     assert all(torch.equal(v, a.state_dict()[k]) for k, v in sd.items())
 
 

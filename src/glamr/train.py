@@ -103,6 +103,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 metrics.update(_floats(trainer.callback_metrics))
             if cfg.test and not trainer.fast_dev_run:
                 scored = _best_checkpoint(trainer) if cfg.train else str(ckpt)
+                # the test's random draws (the loss's posterior sample) start from the seed, so a checkpoint
+                # scores the same in the run that trained it and in a later train=false run
+                L.seed_everything(cfg.seed, workers=True, verbose=False)
                 trainer.test(model=model, datamodule=datamodule, ckpt_path=scored, weights_only=True)
                 metrics.update(_floats(trainer.callback_metrics))
         best = _best_checkpoint(trainer)

@@ -134,8 +134,12 @@ def _run_overrides(ckpt: Path) -> list[str] | None:
         ovs = [str(o) for o in OmegaConf.load(rec)]
     except Exception:  # noqa: BLE001 - an unreadable record only loses the suggestion
         return None
-    drop = ("ckpt_path=", "train=", "test=", "export_ckpt=", "hydra.", "paths.", "+trainer.", "trainer.max_epochs=")
-    return [o for o in ovs if not o.lstrip("+~").startswith(tuple(d.lstrip("+") for d in drop))]
+    drop = ("ckpt_path=", "train=", "test=", "export_ckpt=", "hydra.", "paths.")
+    return [o for o in ovs if not o.lstrip("+~").startswith(drop)]
+
+
+def _key(override: str) -> str:
+    return override.split("=", 1)[0].lstrip("+~")
 
 
 def _composes_to(overrides: list[str], saved: dict[str, Any], free: tuple[str, ...]) -> bool:
@@ -172,16 +176,19 @@ def check_model_config(ckpt: dict[str, Any], path: str | Path, model_cfg: Any, *
     more = f" and {len(diffs) - 6} more" if len(diffs) > 6 else ""
     run_ovs = _run_overrides(path)
     # this run's settings that do not touch the network (a longer schedule, another logger) carry over
-    carry = [o for o in (current_overrides or []) if o.lstrip("+~").startswith(_CARRY)]
+    carry = [o for o in (current_overrides or []) if o.lstrip("+~").startswith(_CARRY)
+             and _key(o) not in {_key(t) for t in tail}]
+    if run_ovs is not None:
+        run_ovs = [o for o in run_ovs if _key(o) not in {_key(c) for c in carry}]
     if run_ovs is not None and _composes_to(run_ovs + carry + tail, saved, free):
-        cmd = list(dict.fromkeys(run_ovs + carry + tail))
+        cmd = run_ovs + carry + tail
     elif any(b is _MISSING for _, _, b in diffs):
         raise UserError(f"{path}: holds a different network than this config's model ({shown}{more}); pass the "
                         f"model=/experiment= it was trained with (see its run folder's config.yaml)")
     else:
-        keep = [o for o in (current_overrides or []) if not o.startswith(("ckpt_path=", *(f"model.{k}=" for k, _, _ in diffs)))]
+        fixed = {*(_key(t) for t in tail), *(f"model.{k}" for k, _, _ in diffs)}
+        keep = [o for o in (current_overrides or []) if _key(o) not in fixed]
         cmd = keep + [f"model.{k}={_value(a)}" for k, a, _ in diffs] + tail
-        cmd = list(dict.fromkeys(cmd))
     raise UserError(f"{path}: the checkpoint's model differs from this config's ({shown}{more}); to {what} it run: "
                     f"python train.py {' '.join(shlex.quote(c) for c in cmd)}")
 
