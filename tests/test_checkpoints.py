@@ -133,6 +133,19 @@ def test_corrupt_and_wrong_model_checkpoints_one_line(tmp_path):
     with pytest.raises(UserError, match="not a readable checkpoint"):
         load_network(OmegaConf.create({"traj_pred_ckpt": str(corrupt)}), "traj_pred_ckpt")
     assert issubclass(TrajPredModule, lightning.LightningModule)
+    # the right settings but weights of another shape (Lightning would print one "size mismatch" per tensor)
+    state = torch.load(good, weights_only=True)
+    name = next(k for k in state["state_dict"] if k.startswith("net."))
+    state["state_dict"][name] = torch.zeros(3, 5)
+    bad = tmp_path / "reshaped.ckpt"
+    torch.save(state, bad)
+    from glamr.train import train
+
+    with pytest.raises(UserError, match=f"its weights do not fit InfillerModule .*e.g. {name}") as e:
+        train(compose("train", _overrides("infiller", [f"ckpt_path={bad}"]), output_dir=tmp_path / "o"))
+    assert "\n" not in str(e.value)
+    with pytest.raises(UserError, match="its weights do not fit InfillerModule"):
+        load_network(OmegaConf.create({"infiller_ckpt": str(bad)}), "infiller_ckpt")
 
 
 def test_last_ckpt_is_the_true_last_state(tmp_path):

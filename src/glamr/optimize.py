@@ -39,9 +39,7 @@ def load_network(cfg: DictConfig, key: str) -> Any:
         from .models.infiller import InfillerModule as cls
     else:
         from .models.traj_pred import TrajPredModule as cls
-    from .utils.checkpoint import load_module
-
-    return load_module(cls, path, key).eval()  # read with weights_only=True: a refused file is one line
+    return cls.from_checkpoint(str(path), key).eval()  # weights_only=True: a refused file is one line
 
 
 def selected_methods(cfg: DictConfig) -> dict[str, Any]:

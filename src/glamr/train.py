@@ -69,7 +69,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     import lightning as L
     import torch
 
-    from .utils.checkpoint import FREE_KEYS, check_model_config, read_checkpoint, safe_loading
+    from .utils.checkpoint import FREE_KEYS, check_model_config, check_weights, read_checkpoint, safe_loading
     from .utils.logs import tame_lightning_logging
 
     tame_lightning_logging()
@@ -77,9 +77,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if not cfg.train and cfg.test and not ckpt:
         raise UserError("train=false tests a trained network: set ckpt_path=... to its checkpoint "
                         "(a run's checkpoints/best-*.ckpt or last.ckpt)")
-    if ckpt:
+    saved = read_checkpoint(ckpt) if ckpt else None
+    if saved is not None:
         scoring = not cfg.train
-        check_model_config(read_checkpoint(ckpt), ckpt, cfg.model, what="score" if scoring else "resume",
+        check_model_config(saved, ckpt, cfg.model, what="score" if scoring else "resume",
                            current_overrides=_overrides(), extra=["train=false"] if scoring else None,
                            free=(*FREE_KEYS, *_SCORING_FREE_EXTRA) if scoring else FREE_KEYS)
     L.seed_everything(cfg.seed, workers=True, verbose=False)
@@ -90,6 +91,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
     datamodule = instantiate(cfg.data, _recursive_=False)
     model = instantiate(cfg.model, _recursive_=False)
+    if saved is not None:
+        check_weights(saved, ckpt, model)
+        del saved
     loggers = instantiate_list(cfg.get("logger"))
     callbacks = instantiate_list(cfg.get("callbacks"))
     trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)

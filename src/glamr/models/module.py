@@ -21,6 +21,17 @@ class CVAEModule(L.LightningModule):
     val_metrics: nn.ModuleDict
     test_metrics: nn.ModuleDict
 
+    @classmethod
+    def from_checkpoint(cls, path: str, key: str = "ckpt_path") -> "CVAEModule":
+        """The module rebuilt from a glamr checkpoint, read with ``weights_only=True`` (CPU, weights strict).
+
+        A file that would run code when loaded, a corrupt one, or one holding another network stops with one
+        line (a :class:`glamr.utils.errors.UserError`) naming the file and ``key``.
+        """
+        from ..utils.checkpoint import load_module
+
+        return load_module(cls, path, key)
+
     def batch_cond(self, batch: dict[str, torch.Tensor]) -> tuple:  # pragma: no cover - interface
         raise NotImplementedError
 

@@ -23,7 +23,7 @@ from typing import Any, Iterator
 from .errors import UserError
 
 __all__ = [
-    "FREE_KEYS", "SAFE_GLOBALS", "ModelCheckpoint", "check_model_config", "load_module", "model_differences",
+    "FREE_KEYS", "SAFE_GLOBALS", "ModelCheckpoint", "check_model_config", "check_weights", "load_module", "model_differences",
     "read_checkpoint", "safe_loading",
 ]
 
@@ -208,18 +208,28 @@ def load_module(cls: type, path: str | Path, key: str = "ckpt_path") -> Any:
     except Exception as e:  # noqa: BLE001
         raise UserError(f"{path}: cannot rebuild {cls.__name__} from its settings ({type(e).__name__}: "
                         f"{str(e).splitlines()[0] if str(e) else ''}); set {key}=...") from None
+    check_weights(ckpt, path, model, key)
+    model.load_state_dict(ckpt["state_dict"], strict=True)
+    return model
+
+
+def check_weights(ckpt: dict[str, Any], path: str | Path, model: Any, key: str = "ckpt_path") -> None:
+    """One line instead of Lightning's list of "size mismatch" errors when the weights do not fit ``model``."""
+    import torch
+
     own = model.state_dict()
     sd = ckpt["state_dict"]
+    if not isinstance(sd, dict) or not all(isinstance(v, torch.Tensor) for v in sd.values()):
+        raise UserError(f"{path}: its state_dict is not a mapping of tensors; set {key}=... to a checkpoint "
+                        f"glamr's training wrote")
     missing = [k for k in own if k not in sd]
     unexpected = [k for k in sd if k not in own]
     shape = [k for k in own if k in sd and tuple(sd[k].shape) != tuple(own[k].shape)]
     if missing or unexpected or shape:
         first = (shape or missing or unexpected)[0]
-        raise UserError(f"{path}: its weights do not fit {cls.__name__} with its own settings ({len(missing)} "
-                        f"missing, {len(unexpected)} unexpected, {len(shape)} of another shape, e.g. {first}); "
-                        f"set {key}=... to a checkpoint glamr's training wrote")
-    model.load_state_dict(sd, strict=True)
-    return model
+        raise UserError(f"{path}: its weights do not fit {type(model).__name__} ({len(missing)} missing, "
+                        f"{len(unexpected)} unexpected, {len(shape)} of another shape, e.g. {first}); "
+                        f"set {key}=... to a checkpoint glamr's training wrote with these model settings")
 
 
 def _model_checkpoint_base() -> type:
