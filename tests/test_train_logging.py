@@ -79,6 +79,11 @@ def test_missing_wandb_or_smplx_is_one_line(monkeypatch, tmp_path):
 
     with pytest.raises(UserError, match=r"logger=wandb needs the wandb package: pip install 'glamr\[wandb\]'"):
         instantiate(cfg.logger.wandb)
+    monkeypatch.setattr("lightning.fabric.loggers.tensorboard._TENSORBOARD_AVAILABLE", False)
+    monkeypatch.setattr("lightning.fabric.loggers.tensorboard._TENSORBOARDX_AVAILABLE", False)
+    tb = compose("train", ["logger=tensorboard"], output_dir=tmp_path).logger.tensorboard
+    with pytest.raises(UserError, match=r"TensorBoardLogger cannot start: .*tensorboard.*; install it"):
+        instantiate(tb)
     monkeypatch.setitem(sys.modules, "smplx", None)
     with pytest.raises(UserError, match=r"body=smpl needs the smplx package: pip install 'glamr\[smpl\]'"):
         build_body_model({"name": "smpl", "model_path": str(tmp_path)})

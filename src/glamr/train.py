@@ -24,7 +24,8 @@ register_configs()
 
 
 def instantiate(node: Any, **kwargs: Any) -> Any:
-    """``hydra.utils.instantiate`` that lets a :class:`UserError` through as itself (one line, exit 2)."""
+    """``hydra.utils.instantiate`` that lets a :class:`UserError` through as itself (one line, exit 2); a
+    component whose optional package is missing (logger=tensorboard without tensorboard) is one too."""
     from hydra.errors import InstantiationException
 
     try:
@@ -32,6 +33,10 @@ def instantiate(node: Any, **kwargs: Any) -> Any:
     except InstantiationException as e:
         if isinstance(e.__cause__, UserError):
             raise e.__cause__ from None
+        if isinstance(e.__cause__, ModuleNotFoundError):
+            why = str(e.__cause__).strip().splitlines()[0] if str(e.__cause__).strip() else "a package is missing"
+            raise UserError(f"{node.get('_target_', 'a component')} cannot start: {why}; install it or choose "
+                            f"another option of that config group") from None
         raise
 
 
