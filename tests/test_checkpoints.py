@@ -3,6 +3,7 @@ true last state, a resume/score with the wrong model names the keys and the comm
 ``train=false ckpt_path=X`` scores that checkpoint. Tiny networks, a few batches, CPU, tmp folders."""
 from __future__ import annotations
 
+import json
 import os
 import shlex
 import subprocess
@@ -221,6 +222,8 @@ def test_scoring_a_checkpoint_equals_the_trained_runs_test_score(tmp_path):
     test_keys = [k for k in trained if k.startswith("test/")]
     assert {"test/sample_pa_mpjpe", "test/recon_pa_mpjpe"} <= set(test_keys)
     assert {k: scored[k] for k in test_keys} == {k: trained[k] for k in test_keys}
+    summary = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert summary["tested_ckpt"] == str(best) and summary["best_ckpt"] is None
     # an untrained network of the same shape scores differently: the checkpoint was used
     untrained = train(compose("train", _overrides("infiller", ["train=false", f"ckpt_path={_untrained(tmp_path)}"]),
                               output_dir=tmp_path / "c"))

@@ -117,7 +117,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 L.seed_everything(cfg.seed, workers=True, verbose=False)
                 trainer.test(model=model, datamodule=datamodule, ckpt_path=scored, weights_only=True)
                 metrics.update(_floats(trainer.callback_metrics))
-        best = _best_checkpoint(trainer)
+        # a train=false run trains nothing: the best path Lightning restored from the scored file is not its own
+        best = _best_checkpoint(trainer) if cfg.train else None
         if trainer.is_global_zero:  # under DDP (strategy=ddp, Slurm) every rank runs this: one writes
             if best and cfg.get("export_ckpt"):
                 dst = Path(cfg.export_ckpt)
