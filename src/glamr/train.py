@@ -24,7 +24,8 @@ register_configs()
 
 
 def instantiate(node: Any, **kwargs: Any) -> Any:
-    """``hydra.utils.instantiate`` that lets a :class:`UserError` through as itself (one line, exit 2)."""
+    """``hydra.utils.instantiate`` that lets a :class:`UserError` through as itself (one line, exit 2); a
+    component whose optional package is missing (logger=tensorboard without tensorboard) is one too."""
     from hydra.errors import InstantiationException
 
     try:
@@ -32,6 +33,10 @@ def instantiate(node: Any, **kwargs: Any) -> Any:
     except InstantiationException as e:
         if isinstance(e.__cause__, UserError):
             raise e.__cause__ from None
+        if isinstance(e.__cause__, ModuleNotFoundError):
+            why = str(e.__cause__).strip().splitlines()[0] if str(e.__cause__).strip() else "a package is missing"
+            raise UserError(f"{node.get('_target_', 'a component')} cannot start: {why}; install it or choose "
+                            f"another option of that config group") from None
         raise
 
 
@@ -60,10 +65,29 @@ def is_multirun() -> bool:
 
 
 def train(cfg: DictConfig) -> dict[str, float]:
-    """Fit (and test) from a composed config; returns the logged metrics as floats."""
+    """Fit (and test) from a composed config; returns the logged metrics as floats.
+
+    ``ckpt_path`` resumes a fit (``train=true``) or names the network to score (``train=false``, which
+    needs it); either way the checkpoint is read without running code and its model settings must be the
+    config's (else one line names the differing keys and the command that matches the checkpoint).
+    """
     import lightning as L
     import torch
 
+    from .utils.checkpoint import FREE_KEYS, check_model_config, check_weights, read_checkpoint, safe_loading
+    from .utils.logs import tame_lightning_logging
+
+    tame_lightning_logging()
+    ckpt = cfg.get("ckpt_path")
+    if not cfg.train and cfg.test and not ckpt:
+        raise UserError("train=false tests a trained network: set ckpt_path=... to its checkpoint "
+                        "(a run's checkpoints/best-*.ckpt or last.ckpt)")
+    saved = read_checkpoint(ckpt) if ckpt else None
+    if saved is not None:
+        scoring = not cfg.train
+        check_model_config(saved, ckpt, cfg.model, what="score" if scoring else "resume",
+                           current_overrides=_overrides(), extra=["train=false"] if scoring else None,
+                           free=(*FREE_KEYS, *_SCORING_FREE_EXTRA) if scoring else FREE_KEYS)
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     torch.set_float32_matmul_precision("high")
     out_dir = Path(cfg.paths.output_dir)
@@ -72,23 +96,29 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
     datamodule = instantiate(cfg.data, _recursive_=False)
     model = instantiate(cfg.model, _recursive_=False)
+    if saved is not None:
+        check_weights(saved, ckpt, model)
+        del saved
     loggers = instantiate_list(cfg.get("logger"))
     callbacks = instantiate_list(cfg.get("callbacks"))
     trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
 
     metrics: dict[str, float] = {}
+    scored = None
     try:
-        if cfg.train:
-            ckpt = cfg.get("ckpt_path")
-            if ckpt and not Path(ckpt).is_file():
-                raise UserError(f"{ckpt} not found: set ckpt_path=... to a Lightning checkpoint (e.g. a run's last.ckpt)")
-            trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt)
-            metrics.update(_floats(trainer.callback_metrics))
-        if cfg.test and not trainer.fast_dev_run:
-            best = _best_checkpoint(trainer)
-            trainer.test(model=model, datamodule=datamodule, ckpt_path=best if best else None, weights_only=False)
-            metrics.update(_floats(trainer.callback_metrics))
-        best = _best_checkpoint(trainer)
+        with safe_loading():
+            if cfg.train:
+                trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt, weights_only=True)
+                metrics.update(_floats(trainer.callback_metrics))
+            if cfg.test and not trainer.fast_dev_run:
+                scored = _best_checkpoint(trainer) if cfg.train else str(ckpt)
+                # the test's random draws (the loss's posterior sample) start from the seed, so a checkpoint
+                # scores the same in the run that trained it and in a later train=false run
+                L.seed_everything(cfg.seed, workers=True, verbose=False)
+                trainer.test(model=model, datamodule=datamodule, ckpt_path=scored, weights_only=True)
+                metrics.update(_floats(trainer.callback_metrics))
+        # a train=false run trains nothing: the best path Lightning restored from the scored file is not its own
+        best = _best_checkpoint(trainer) if cfg.train else None
         if trainer.is_global_zero:  # under DDP (strategy=ddp, Slurm) every rank runs this: one writes
             if best and cfg.get("export_ckpt"):
                 dst = Path(cfg.export_ckpt)
@@ -97,13 +127,18 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 shutil.copyfile(best, tmp)
                 tmp.replace(dst)
                 log.info("exported %s -> %s", best, dst)
-            summary = {"metrics": metrics, "best_ckpt": best, "output_dir": str(out_dir),
+            summary = {"metrics": metrics, "best_ckpt": best, "tested_ckpt": scored, "output_dir": str(out_dir),
                        "overrides": _overrides()}
             write_json_atomic(out_dir / "metrics.json", summary)
     finally:
         for lg in loggers:
             _close_logger(lg)
     return metrics
+
+
+# model settings that may differ from the checkpoint's: when resuming, the evaluation-only ones
+# (glamr.utils.checkpoint.FREE_KEYS); when scoring, these and the optimizer, which a test never uses
+_SCORING_FREE_EXTRA = ("optimizer",)
 
 
 def _overrides() -> list[str]:
@@ -142,7 +177,7 @@ def _close_logger(lg: Any) -> None:
             import wandb
 
             if wandb.run is not None:
-                wandb.finish(quiet=True)
+                wandb.finish()
         except Exception:  # noqa: BLE001
             pass
 

@@ -86,7 +86,11 @@ class SMPLBodyModel(BodyModel):
 
     def __init__(self, model_path: str | Path, gender: str = "neutral", num_betas: int = 10) -> None:
         super().__init__()
-        import smplx  # deferred: importing it is slow-ish and only this backend needs it
+        try:
+            import smplx  # deferred: importing it is slow-ish and only this backend needs it
+        except ModuleNotFoundError:
+            raise UserError("body=smpl needs the smplx package: pip install 'glamr[smpl]' "
+                            "(or use body=skeleton, which needs nothing)") from None
 
         from smplx.utils import Struct
 
