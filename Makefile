@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 TORCH_VERSION ?= 2.13.0
 TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
 STAMP := $(VENV)/.glamr-installed
-EXTRAS ?= dev,video
+EXTRAS ?= dev,video,mesh
 
 .PHONY: setup demo test bench clean
 

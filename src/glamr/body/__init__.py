@@ -1,4 +1,5 @@
-"""Body models on the SMPL kinematic tree: ``skeleton`` (default, no files) and ``smpl`` (smplx).
+"""Body models on the SMPL kinematic tree: ``skeleton`` (default, no files), ``anny`` (license-free mesh on the
+skeleton's joints, the [mesh] extra) and ``smpl`` (smplx).
 
 Both take SMPL/AMASS pose parameters unchanged; see :mod:`glamr.body.base` for the interface.
 """
@@ -38,8 +39,13 @@ def build_body_model(cfg: Any = None) -> BodyModel:
     name = get("name", "skeleton")
     if name == "skeleton":
         return SkeletonBodyModel(height=float(get("height", 1.70)))
+    if name == "anny":
+        from .anny import AnnyBodyModel, load_template
+
+        tpl = load_template(get("cache_dir", ".cache/glamr"), str(get("source", "anny")))
+        return AnnyBodyModel(tpl, height=float(get("height", 1.70)))
     if name == "smpl":
         return SMPLBodyModel(get("model_path"), gender=get("gender", "neutral"), num_betas=int(get("num_betas", 10)))
     from ..utils.errors import UserError
 
-    raise UserError(f"body.name={name!r} is not a body model: choose skeleton or smpl")
+    raise UserError(f"body.name={name!r} is not a body model: choose skeleton, anny or smpl")

@@ -90,6 +90,19 @@ def _cam(T: torch.Tensor, j: torch.Tensor) -> torch.Tensor:
     return j @ T[:, :3, :3].transpose(-1, -2) + T[:, None, :3, 3]
 
 
+def _mesh(body: Any, body_pose, root_orient, betas, trans, chunk: int = 64) -> torch.Tensor:
+    """World vertices ``(T, V, 3)`` (float64) of a body posed per frame, ``chunk`` frames at a time."""
+    bp, ro, tr = (_t(np.nan_to_num(np.asarray(a, np.float64))).float() for a in (body_pose, root_orient, trans))
+    b = None if betas is None or np.size(betas) == 0 else _t(np.asarray(betas)).float()
+    out = []
+    with torch.no_grad():
+        for a in range(0, bp.shape[0], chunk):
+            s = slice(a, a + chunk)
+            bb = None if b is None else (b[s] if b.dim() == 2 and b.shape[0] == bp.shape[0] else b)
+            out.append(body(bp[s], global_orient=ro[s], betas=bb, transl=tr[s]).vertices.double())
+    return torch.cat(out, 0)
+
+
 def _runs(frames: np.ndarray) -> list[slice]:
     """Slices of consecutive frame indices."""
     cut = np.where(np.diff(frames) != 1)[0] + 1
@@ -120,11 +133,14 @@ def evaluate_sequence(scene: Any, result: Any, mset: dict[str, M.MeanMetric], bo
                     mset["Accel"].update(pc[r], gc[r], vis[r])
         if has("G-MPJPE"):
             mset["G-MPJPE"].update(pj, gj, pR, gR)
-            if result.vertices is not None and body is not None and getattr(body, "has_vertices", False):
-                with torch.no_grad():
-                    gv = body(_t(p.gt_body_pose).float(), global_orient=_t(p.gt_root_orient).float(),
-                              betas=_t(p.gt_betas).float(), transl=_t(p.gt_trans).float()).vertices.double()
-                pv = _t(result.vertices[i, f])
+            own_mesh = result.vertices is not None or result.body_pose is not None  # stored, or posed here
+            if own_mesh and body is not None and getattr(body, "has_vertices", False) and p.gt_body_pose is not None:
+                gv = _mesh(body, p.gt_body_pose, p.gt_root_orient, p.gt_betas, p.gt_trans)
+                if result.vertices is not None:
+                    pv = _t(result.vertices[i, f])
+                else:  # glamr's own results: the mesh of the result's pose parameters
+                    betas = None if result.betas is None else result.betas[i]
+                    pv = _mesh(body, result.body_pose[i, f], result.root_orient[i, f], betas, result.trans[i, f])
                 mset["G-PVE"].update(pv, gv, pj[:, 0], gj[:, 0], pR, gR)
         if has("W-MPJPE100"):
             for r in _runs(f):

@@ -78,6 +78,7 @@ class ExportConfig:
     world_view: bool = True
     world_view_video: bool = True
     viser: bool = True
+    draw: str = "mesh"  # overlay and viser: mesh (anny's, or the body's own) | skeleton | both
 
 
 @dataclass

@@ -301,6 +301,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     files: dict[str, Any] = {"tracks": str(tracks_path) if not cfg.scene else None, "scene": str(scene_path),
                              "result": str(result_path)}
     ex = cfg.export
+    mesh_body = export.mesh_body_for(body, str(ex.draw), cfg.paths.cache_dir)
     if ex.bvh:
         files["bvh"] = []
         for i, p in enumerate(scene.persons):
@@ -309,7 +310,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
                                                          np.asarray(p.frames), scene.fps)))
     if ex.overlay:
         files["overlay"] = str(export.render_overlay(iter_frames(video), scene, result, out / "overlay.mp4",
-                                                     fps=info.fps, progress=cfg.progress))
+                                                     fps=info.fps, progress=cfg.progress, mesh_body=mesh_body,
+                                                     draw=str(ex.draw)))
     world = None
     if ex.world_view:
         world = export.render_world_view(scene, result, out / "world_view.png",
@@ -320,7 +322,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             files["world_view_video"] = str(out / "world_view.mp4")
     if ex.viser:
         files["viser"] = str(export.viser_scene(scene, result, out / "scene.viser", serve=False,
-                                                port=int(cfg.viser.port)))
+                                                port=int(cfg.viser.port), mesh_body=mesh_body, draw=str(ex.draw)))
     timings["export"] = time.perf_counter() - t0
     reproj = export.reprojection_errors(scene, result)
     timings["total"] = time.perf_counter() - t_start
@@ -331,7 +333,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     write_json_atomic(out / "summary.json", summary)
     _print_summary(summary)
     if cfg.viser.serve:
-        export.viser_scene(scene, result, None, serve=True, port=int(cfg.viser.port))
+        export.viser_scene(scene, result, None, serve=True, port=int(cfg.viser.port), mesh_body=mesh_body,
+                           draw=str(ex.draw))
     return summary
 
 

@@ -8,12 +8,15 @@ NaN outside a person's track. Every file is written atomically (:mod:`glamr.util
   world converted to BVH's usual y-up axes (``x_bvh = Y_UP_TO_Z_UP^T x_world``), so Blender's importer
   (forward -Z, up Y, scale 1) shows the motion upright in metres. Channels ``Zrotation Xrotation
   Yrotation`` (``R = Rz Rx Ry``), root with positions; one frame per frame of the person's track.
-- **Overlay** (:func:`render_overlay`): each frame with the result's joints reprojected through the
-  optimized camera (coloured bones, one colour per person) and the detected keypoints (white dots).
+- **Overlay** (:func:`render_overlay`): each frame with the result's body drawn through the optimized camera:
+  the shaded mesh (``draw=mesh``, one colour per person, person id above the head; :mod:`.render`), the
+  stick figure (``draw=skeleton``) or both, and the detected keypoints (white dots).
 - **World view** (:func:`render_world_view`): top-down (x, y) plot of every person's pelvis path and the
   camera path with its viewing direction; png of the whole clip and an mp4 that follows time.
-- **viser** (:func:`viser_scene`): ground grid, people skeletons per frame, paths, camera frustums;
-  saved as a ``.viser`` recording and optionally served on ``127.0.0.1``.
+- **viser** (:func:`viser_scene`): ground grid, people meshes (a coarse copy of the body mesh) and/or
+  skeletons per frame, person ids, paths, camera frustums; the initial view frames everyone's paths
+  (:func:`framing_camera`); saved as a ``.viser`` recording and optionally served on ``127.0.0.1`` with a
+  frame slider and "follow person k" (:mod:`glamr.video.view` serves an existing result folder).
 """
 from __future__ import annotations
 
@@ -35,7 +38,11 @@ from ..utils.io import atomic_path, write_text_atomic
 log = logging.getLogger(__name__)
 
 __all__ = ["PALETTE", "write_bvh", "bvh_text", "project_result", "reprojection_errors", "render_overlay",
-           "render_world_view", "viser_scene", "camera_centers"]
+           "render_world_view", "viser_scene", "camera_centers", "mesh_body_for", "posed_vertices",
+           "framing_camera", "coarse_mesh", "DRAW_MODES"]
+
+#: what the overlay and the viser scene draw of a person
+DRAW_MODES = ("mesh", "skeleton", "both")
 
 #: person colours (RGB)
 PALETTE = [(230, 80, 60), (60, 140, 230), (80, 190, 90), (240, 170, 40), (170, 90, 210), (40, 190, 190)]
@@ -196,42 +203,143 @@ def _draw_skeleton(img: np.ndarray, uv: np.ndarray, color: Sequence[int], thickn
         cv2.line(img, a, b, tuple(int(c) for c in color), thickness, cv2.LINE_AA)
 
 
+def mesh_body_for(body: BodyModel, draw: str, cache_dir: str | os.PathLike = ".cache/glamr") -> BodyModel | None:
+    """The body whose mesh the exports draw: ``body`` itself when it has one (``anny``, ``smpl``), else the anny
+    mesh skinned on the skeleton's joints (same joints); ``None`` for ``draw=skeleton``."""
+    if draw not in DRAW_MODES:
+        from ..utils.errors import UserError
+
+        raise UserError(f"export.draw={draw!r}: choose one of {list(DRAW_MODES)}")
+    if draw == "skeleton":
+        return None
+    if getattr(body, "has_vertices", False):
+        return body
+    from ..body.anny import AnnyBodyModel, load_template
+
+    return AnnyBodyModel(load_template(cache_dir, "anny"), height=float(getattr(body, "height", 1.70)))
+
+
+def posed_vertices(mesh_body: BodyModel, result: ResultRecord, person: int, frames: np.ndarray) -> np.ndarray:
+    """World vertices ``(len(frames), V, 3)`` float32 of one person of ``result``; NaN where it has no pose."""
+    import torch
+
+    f = np.asarray(frames)
+    tr = np.asarray(result.trans[person, f], np.float64)
+    ok = np.isfinite(tr).all(-1)
+    bp = np.zeros((len(f), 23, 3)) if result.body_pose is None else np.asarray(result.body_pose[person, f])
+    ro = np.asarray(result.root_orient[person, f])
+    betas = None
+    if result.betas is not None and np.size(result.betas[person]) and mesh_body.num_betas:
+        betas = torch.as_tensor(np.nan_to_num(np.asarray(result.betas[person], np.float32)))
+    with torch.no_grad():
+        out = mesh_body(torch.as_tensor(np.nan_to_num(bp), dtype=torch.float32),
+                        global_orient=torch.as_tensor(np.nan_to_num(ro), dtype=torch.float32), betas=betas,
+                        transl=torch.as_tensor(np.nan_to_num(tr), dtype=torch.float32))
+    v = out.vertices.float().numpy()
+    v[~ok] = np.nan
+    return v
+
+
+def _faces(mesh_body: BodyModel) -> np.ndarray:
+    return np.asarray(mesh_body.faces.detach().cpu().numpy() if hasattr(mesh_body.faces, "detach")
+                      else mesh_body.faces, np.int64)
+
+
+def _label(img: np.ndarray, text: str, xy: np.ndarray, color: Sequence[int], scale: float) -> None:
+    import cv2
+
+    if not np.isfinite(xy).all() or np.abs(xy).max() > 100000:
+        return
+    x, y = int(round(xy[0])), int(round(xy[1]))
+    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 2)
+    x -= tw // 2
+    cv2.rectangle(img, (x - 3, y - th - 5), (x + tw + 3, y + 4), tuple(int(c) for c in color), -1)
+    cv2.putText(img, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 2, cv2.LINE_AA)
+
+
 def render_overlay(frames: Any, scene: SceneRecord, result: ResultRecord, path: str | os.PathLike,
-                   fps: float | None = None, progress: bool = True) -> Path:
-    """Overlay mp4: reprojected skeletons (result) and detected keypoints (scene record) on every frame.
+                   fps: float | None = None, progress: bool = True, mesh_body: BodyModel | None = None,
+                   draw: str = "mesh", chunk: int = 32) -> Path:
+    """Overlay mp4: each person's mesh and/or skeleton (result) and the detected keypoints (scene record).
 
     ``frames`` is an iterable of ``(H, W, 3)`` uint8 RGB frames (e.g. :func:`glamr.video.frames.iter_frames`);
-    ``fps``: the rate the mp4 plays at (the source video's; default the scene's).
+    ``fps``: the rate the mp4 plays at (the source video's; default the scene's). ``mesh_body``
+    (:func:`mesh_body_for`) poses the meshes for ``draw=mesh|both``; without it only skeletons are drawn.
     """
     import cv2
     from tqdm.auto import tqdm
 
     from .frames import VideoWriter
 
-    uv, z = project_result(result, np.asarray(scene.K, np.float64))
+    if draw not in DRAW_MODES:
+        from ..utils.errors import UserError
+
+        raise UserError(f"export.draw={draw!r}: choose one of {list(DRAW_MODES)}")
+    K = np.asarray(scene.K, np.float64)
+    T_w2c = np.asarray(result.T_w2c, np.float64)
+    uv, z = project_result(result, K)
     F = int(scene.num_frames)
+    P = uv.shape[0]
+    meshes = mesh_body is not None and draw in ("mesh", "both")
+    sticks = draw in ("skeleton", "both") or not meshes
     kp_by_frame: dict[int, list[tuple[int, np.ndarray]]] = {}
     for i, p in enumerate(scene.persons):
         for k, f in enumerate(np.asarray(p.frames)):
             if p.vis[k]:
                 kp_by_frame.setdefault(int(f), []).append((i, p.kp2d[k]))
-    with VideoWriter(path, scene.fps if fps is None else fps) as w:
-        for f, frame in enumerate(tqdm(frames, total=F, desc="overlay video", disable=not progress,
-                                       dynamic_ncols=True, leave=False)):
-            if f >= F:
-                break
-            img = np.ascontiguousarray(frame).copy()
-            th = max(2, round(img.shape[0] / 270))
-            for i in range(uv.shape[0]):
-                pts = uv[i, f].copy()
-                pts[~(z[i, f] > 0)] = np.nan
-                _draw_skeleton(img, pts, PALETTE[i % len(PALETTE)], th)
-            for i, kp in kp_by_frame.get(f, []):
-                for j in np.nonzero(kp[:, 2] > 0)[0]:
-                    cv2.circle(img, (int(round(kp[j, 0])), int(round(kp[j, 1]))), th + 1, (255, 255, 255), -1,
-                               cv2.LINE_AA)
-            cv2.putText(img, f"{f}", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
-            w.write(img)
+    renderer = None
+    faces = None
+    cache: dict[int, tuple[int, np.ndarray | None]] = {}
+    if meshes:
+        from .render import MeshRenderer
+
+        W, H = (int(v) for v in scene.image_size)
+        renderer = MeshRenderer(W, H, K)
+        faces = _faces(mesh_body)
+    # head-top label anchor: the head joint 0.25 m up (world z)
+    top = np.asarray(result.joints, np.float64)[:, :, 15] + np.array([0.0, 0.0, 0.25])
+    cam_top = np.einsum("fij,pfj->pfi", T_w2c[:, :3, :3], top) + T_w2c[None, :, :3, 3]
+    uv_top = cam_top[..., :2] / np.clip(cam_top[..., 2:], 1e-3, None) * np.array([K[0, 0], K[1, 1]]) + K[:2, 2]
+    try:
+        with VideoWriter(path, scene.fps if fps is None else fps) as w:
+            for f, frame in enumerate(tqdm(frames, total=F, desc="overlay video", disable=not progress,
+                                           dynamic_ncols=True, leave=False)):
+                if f >= F:
+                    break
+                img = np.ascontiguousarray(frame).copy()
+                th = max(2, round(img.shape[0] / 270))
+                if meshes:
+                    items = []
+                    for i in range(P):
+                        start, block = cache.get(i, (-1, None))
+                        if block is None or not start <= f < start + len(block):
+                            start, block = f, posed_vertices(mesh_body, result, i, np.arange(f, min(F, f + chunk)))
+                            cache[i] = (start, block)
+                        v = block[f - start]
+                        if np.isfinite(v).all():
+                            items.append((v, faces, np.array(PALETTE[i % len(PALETTE)]) / 255.0))
+                    if items:
+                        from .render import composite
+
+                        rgba, _ = renderer.render(items, T_w2c[f])
+                        img = composite(img, rgba, 0.85 if draw == "both" else 1.0)
+                if sticks:
+                    for i in range(P):
+                        pts = uv[i, f].copy()
+                        pts[~(z[i, f] > 0)] = np.nan
+                        _draw_skeleton(img, pts, PALETTE[i % len(PALETTE)], th)
+                for i, kp in kp_by_frame.get(f, []):
+                    for j in np.nonzero(kp[:, 2] > 0)[0]:
+                        cv2.circle(img, (int(round(kp[j, 0])), int(round(kp[j, 1]))), th + 1, (255, 255, 255), -1,
+                                   cv2.LINE_AA)
+                for i in range(P):
+                    if cam_top[i, f, 2] > 0 and np.isfinite(uv[i, f]).all():
+                        _label(img, str(i), uv_top[i, f], PALETTE[i % len(PALETTE)], max(0.4, img.shape[0] / 900))
+                cv2.putText(img, f"{f}", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
+                w.write(img)
+    finally:
+        if renderer is not None:
+            renderer.close()
     return Path(path)
 
 
@@ -385,17 +493,69 @@ def _bone_segments(j: np.ndarray) -> np.ndarray:
     return np.stack([j[par], j[ch]], axis=1)  # (23, 2, 3)
 
 
+def framing_camera(result: ResultRecord, fov_deg: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
+    """Initial viewer camera ``(position, look_at)`` framing every person's whole path (world z up).
+
+    It looks at the centre of the people's pelvis paths from the side of the (median) video camera, 30 deg
+    above the ground, far enough that a sphere holding every path and 1 m around it fills the view.
+    """
+    J = np.asarray(result.joints, np.float64)
+    pts = J.reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(-1)]
+    C, _ = camera_centers(np.asarray(result.T_w2c, np.float64))
+    if not len(pts):
+        pts = C
+    lo, hi = pts.min(0), pts.max(0)
+    centre = (lo + hi) / 2
+    centre[2] = max(float(centre[2]), 0.9)
+    radius = float(np.linalg.norm(hi - lo)) / 2 + 1.0
+    d = np.median(C, axis=0) - centre
+    d[2] = 0.0
+    if np.linalg.norm(d) < 1e-6:
+        d = np.array([0.0, -1.0, 0.0])
+    d = d / np.linalg.norm(d)
+    elev = math.radians(30.0)
+    view = np.array([d[0] * math.cos(elev), d[1] * math.cos(elev), math.sin(elev)])
+    dist = radius / math.sin(math.radians(fov_deg) / 2)
+    return centre + dist * view, centre
+
+
+def coarse_mesh(vertices: np.ndarray, faces: np.ndarray, cell: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
+    """A lighter copy of a mesh by vertex clustering: ``(kept vertex indices (V',), faces (F', 3))`` into them.
+
+    Vertices of ``vertices (V, 3)`` (a rest pose) in one ``cell``-metre cube merge into the first of them;
+    faces that collapse are dropped. The viewer poses the full mesh and sends only the kept vertices.
+    """
+    q = np.floor(np.asarray(vertices, np.float64) / cell).astype(np.int64)
+    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    f = inv[np.asarray(faces)]
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    f = f[keep]
+    used = np.unique(f)
+    remap = np.full(len(first), -1)
+    remap[used] = np.arange(len(used))
+    return first[used], remap[f].astype(np.int32)
+
+
 def viser_scene(scene: SceneRecord, result: ResultRecord, path: str | os.PathLike | None = None, serve: bool = False,
-                port: int = 8080, max_frames: int = 600) -> Path | None:
-    """Build the 3D scene in viser: ground, every person's skeleton over time, paths, camera frustums.
+                port: int = 8080, max_frames: int = 600, mesh_body: BodyModel | None = None, draw: str = "mesh",
+                follow: int | None = None, mesh_cell: float = 0.03, server: Any = None) -> Path | None:
+    """Build the 3D scene in viser: ground, every person's mesh and/or skeleton over time, ids, paths, cameras.
 
     ``path``: save a ``.viser`` recording (play it back with viser's client, see the README). ``serve``:
-    keep a server on ``127.0.0.1:port`` with a frame slider until interrupted (Ctrl-C).
+    keep a server on ``127.0.0.1:port`` with a frame slider and a "follow" choice until interrupted (Ctrl-C);
+    ``follow``: the person the view follows at start. ``mesh_body`` (:func:`mesh_body_for`) poses the meshes
+    (``mesh_cell``: the coarse copy's cell, m). ``server``: build into this viser server (tests), left running.
     """
     import time
 
     import viser
 
+    if draw not in DRAW_MODES:
+        from ..utils.errors import UserError
+
+        raise UserError(f"export.draw={draw!r}: choose one of {list(DRAW_MODES)}")
     T_w2c = np.asarray(result.T_w2c, np.float64)
     C, _ = camera_centers(T_w2c)
     R_c2w = np.transpose(T_w2c[:, :3, :3], (0, 2, 1))
@@ -406,11 +566,18 @@ def viser_scene(scene: SceneRecord, result: ResultRecord, path: str | os.PathLik
     P, F = joints.shape[:2]
     step = max(1, math.ceil(F / max_frames))
     lo, hi = _world_extent(result)
+    meshes = mesh_body is not None and draw in ("mesh", "both")
+    sticks = draw in ("skeleton", "both") or not meshes
+    own_server = server is None
     quiet = contextlib.nullcontext() if serve else contextlib.redirect_stdout(io.StringIO())
-    with quiet:  # viser prints its URL banner: only worth showing when serving
-        server = viser.ViserServer(host="127.0.0.1", port=int(port) if serve else 0, verbose=False)
+    if own_server:
+        with quiet:  # viser prints its URL banner: only worth showing when serving
+            server = viser.ViserServer(host="127.0.0.1", port=int(port) if serve else 0, verbose=False)
     try:
         server.scene.set_up_direction("+z")
+        cam_pos, look_at = framing_camera(result)
+        server.initial_camera.position = tuple(float(v) for v in cam_pos)
+        server.initial_camera.look_at = tuple(float(v) for v in look_at)
         ctr = (lo + hi) / 2
         size = float((hi - lo).max()) + 4.0
         server.scene.add_grid("/ground", width=size, height=size, plane="xy", position=(ctr[0], ctr[1], 0.0),
@@ -430,19 +597,54 @@ def viser_scene(scene: SceneRecord, result: ResultRecord, path: str | os.PathLik
                                                PALETTE[i % len(PALETTE)], thickness=0.02)
         current = server.scene.add_camera_frustum("/camera/current", fov=vfov, aspect=W / H, scale=0.4,
                                                   color=(20, 20, 20), wxyz=_wxyz(R_c2w[0]), position=C[0])
-        skel = []
+        skel, mesh_h, labels = [], [], []
+        verts: list[np.ndarray] = []
+        if meshes:
+            import torch
+
+            with torch.no_grad():
+                rest = mesh_body(torch.zeros(23, 3)).vertices.float().numpy()
+            keep, cfaces = coarse_mesh(rest, _faces(mesh_body), mesh_cell)
+            for i in range(P):
+                verts.append(posed_vertices(mesh_body, result, i, np.arange(F))[:, keep])
+                v0 = np.nan_to_num(verts[i][0])
+                mesh_h.append(server.scene.add_mesh_simple(f"/people/{i}/mesh", v0.astype(np.float32), cfaces,
+                                                           color=PALETTE[i % len(PALETTE)], flat_shading=False))
         for i in range(P):
             j0 = np.nan_to_num(joints[i, 0])
-            skel.append(server.scene.add_line_segments(f"/people/{i}/skeleton", _bone_segments(j0).astype(np.float32),
-                                                       PALETTE[i % len(PALETTE)], thickness=0.03))
+            if sticks:
+                skel.append(server.scene.add_line_segments(f"/people/{i}/skeleton",
+                                                           _bone_segments(j0).astype(np.float32),
+                                                           PALETTE[i % len(PALETTE)], thickness=0.03))
+            labels.append(server.scene.add_label(f"/people/{i}/id", f"person {i}",
+                                                 position=tuple(j0[15] + np.array([0.0, 0.0, 0.35]))))
+        state = {"follow": follow}
 
         def show(f: int) -> None:
             current.wxyz, current.position = _wxyz(R_c2w[f]), C[f]
             for i in range(P):
                 jf = joints[i, f]
-                skel[i].visible = bool(np.isfinite(jf).all())
-                if skel[i].visible:
-                    skel[i].points = _bone_segments(jf).astype(np.float32)
+                vis = bool(np.isfinite(jf).all())
+                labels[i].visible = vis
+                if vis:
+                    labels[i].position = tuple(jf[15] + np.array([0.0, 0.0, 0.35]))
+                if sticks:
+                    skel[i].visible = vis
+                    if vis:
+                        skel[i].points = _bone_segments(jf).astype(np.float32)
+                if meshes:
+                    mesh_h[i].visible = vis
+                    if vis:
+                        mesh_h[i].vertices = verts[i][f].astype(np.float32)
+            k = state["follow"]
+            if k is not None and 0 <= k < P and np.isfinite(joints[k, f, 0]).all():
+                target = joints[k, f, 0]
+                for client in server.get_clients().values():
+                    off = np.asarray(client.camera.position) - np.asarray(client.camera.look_at)
+                    if np.linalg.norm(off) < 1e-6:
+                        off = np.array([0.0, -4.0, 2.0])
+                    client.camera.look_at = tuple(target)
+                    client.camera.position = tuple(target + off)
 
         out = None
         if path is not None:
@@ -454,9 +656,18 @@ def viser_scene(scene: SceneRecord, result: ResultRecord, path: str | os.PathLik
             with atomic_path(path, suffix=".viser") as tmp:
                 tmp.write_bytes(data)
             out = Path(path)
+        show(0)
         if serve:
             slider = server.gui.add_slider("frame", min=0, max=F - 1, step=1, initial_value=0)
             playing = server.gui.add_checkbox("play", initial_value=True)
+            options = ["nobody"] + [f"person {i}" for i in range(P)]
+            pick = server.gui.add_dropdown("follow", options=options,
+                                           initial_value=options[0] if follow is None else options[follow + 1])
+
+            def on_pick(_) -> None:
+                state["follow"] = None if pick.value == "nobody" else int(pick.value.split()[-1])
+
+            pick.on_update(on_pick)
             slider.on_update(lambda _: show(int(slider.value)))
             print(f"viser: http://127.0.0.1:{server.get_port()} (Ctrl-C to stop)", flush=True)
             try:
@@ -468,5 +679,6 @@ def viser_scene(scene: SceneRecord, result: ResultRecord, path: str | os.PathLik
                 pass
         return out
     finally:
-        with contextlib.nullcontext() if serve else contextlib.redirect_stdout(io.StringIO()):
-            server.stop()
+        if own_server:
+            with contextlib.nullcontext() if serve else contextlib.redirect_stdout(io.StringIO()):
+                server.stop()
