@@ -308,6 +308,7 @@ def render_overlay(frames: Any, scene: SceneRecord, result: ResultRecord, path: 
                     break
                 img = np.ascontiguousarray(frame).copy()
                 th = max(2, round(img.shape[0] / 270))
+                dot = max(1, round(img.shape[0] / 360))  # keypoint dots: small enough to show the body under them
                 if meshes:
                     items = []
                     for i in range(P):
@@ -330,7 +331,7 @@ def render_overlay(frames: Any, scene: SceneRecord, result: ResultRecord, path: 
                         _draw_skeleton(img, pts, PALETTE[i % len(PALETTE)], th)
                 for i, kp in kp_by_frame.get(f, []):
                     for j in np.nonzero(kp[:, 2] > 0)[0]:
-                        cv2.circle(img, (int(round(kp[j, 0])), int(round(kp[j, 1]))), th + 1, (255, 255, 255), -1,
+                        cv2.circle(img, (int(round(kp[j, 0])), int(round(kp[j, 1]))), dot, (255, 255, 255), -1,
                                    cv2.LINE_AA)
                 for i in range(P):
                     if cam_top[i, f, 2] > 0 and np.isfinite(uv[i, f]).all():

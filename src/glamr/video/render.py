@@ -48,11 +48,11 @@ class MeshRenderer:
         self.scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[0.35, 0.35, 0.35])
         cam = pr.IntrinsicsCamera(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], znear=znear, zfar=zfar)
         self.cam_node = self.scene.add(cam, pose=np.eye(4))
-        self.head_light = self.scene.add(pr.DirectionalLight(color=np.ones(3), intensity=2.2), pose=np.eye(4))
+        self.head_light = self.scene.add(pr.DirectionalLight(color=np.ones(3), intensity=1.6), pose=np.eye(4))
         key = np.eye(4)
         key[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]) @ np.array(
             [[1.0, 0.0, 0.0], [0.0, np.cos(0.6), -np.sin(0.6)], [0.0, np.sin(0.6), np.cos(0.6)]])
-        self.scene.add(pr.DirectionalLight(color=np.ones(3), intensity=1.5), pose=key)  # from above, world z up
+        self.scene.add(pr.DirectionalLight(color=np.ones(3), intensity=1.0), pose=key)  # from above, world z up
         self._nodes: list = []
         self._materials: dict[tuple, object] = {}
 
