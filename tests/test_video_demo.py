@@ -33,7 +33,7 @@ def two_person_video(tmp_path_factory, shared_data):
 
 def _overrides(tmp_path, ckpts, *extra):
     return [f"infiller_ckpt={ckpts[0]}", f"traj_pred_ckpt={ckpts[1]}", "train_missing=false", "optim=fast",
-            f"out_dir={tmp_path / 'out'}", "progress=false", *extra]
+            f"out_dir={tmp_path / 'out'}", "progress=false", "export.draw=skeleton", *extra]  # meshes: test_video_mesh
 
 
 def test_two_people_tracked_fitted_optimized_and_exported(tmp_path, tiny_ckpts, two_person_video):

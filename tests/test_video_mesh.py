@@ -141,3 +141,20 @@ def test_view_opens_an_existing_result_without_writing(two_people, tmp_path, mon
     assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()} == before
     assert view.main([str(tmp_path), "--draw", "skeleton", "--follow", "5"]) == 2
     assert view.main([str(tmp_path / "nothing")]) == 2
+
+
+def test_export_draw_key_picks_the_drawn_body(mesh_body, tmp_path_factory):
+    from glamr.body import SkeletonBodyModel, build_body_model
+    from glamr.utils.errors import UserError
+    from glamr.video.demo import compose_video_config
+    from glamr.video.export import mesh_body_for
+
+    cache = tmp_path_factory.mktemp("draw-cache")
+    build_template(cache, "base")
+    cfg = compose_video_config(["export.draw=skeleton"])
+    assert mesh_body_for(SkeletonBodyModel(), str(cfg.export.draw), cfg.paths.cache_dir) is None
+    cfg = compose_video_config(["export.draw=both", "body=anny", "body.source=base", f"paths.cache_dir={cache}"])
+    body = build_body_model(cfg.body)
+    assert mesh_body_for(body, str(cfg.export.draw), cfg.paths.cache_dir) is body  # the body's own mesh
+    with pytest.raises(UserError, match="export.draw"):
+        mesh_body_for(body, "wire", cfg.paths.cache_dir)
