@@ -39,6 +39,7 @@ def test_anny_config_builds_the_mesh_body_on_the_skeleton_joints(anny_cache):
     bp, go, betas, tr = _poses()
     out = body(bp, go, betas, tr)
     ref = SkeletonBodyModel(height=1.85)(bp, go, betas, tr)
+    assert out._vertices is None  # joint-only callers never pay for skinning
     assert out.vertices.shape == (6, body.num_vertices, 3) and body.num_vertices > 10000
     assert torch.allclose(out.joints, ref.joints, atol=1e-5)  # the same joints as body=skeleton
     def stature(v):

@@ -303,6 +303,24 @@ def load_template(cache_dir: str | os.PathLike, source: str = "anny") -> AnnyTem
 
 
 # -------------------------------------------------------------------------------------------------- model
+class _SkinnedOutput(BodyOutput):
+    """A :class:`BodyOutput` whose vertices are skinned on first access: joint-only callers (the
+    optimization, the networks' losses) pay for forward kinematics alone, as with ``body=skeleton``."""
+
+    def __init__(self, joints: torch.Tensor, global_rots: torch.Tensor, skin) -> None:  # noqa: D107
+        self.joints, self.global_rots, self._skin, self._vertices = joints, global_rots, skin, None
+
+    @property  # type: ignore[override]
+    def vertices(self) -> torch.Tensor:
+        if self._vertices is None:
+            self._vertices = self._skin()
+        return self._vertices
+
+    @vertices.setter
+    def vertices(self, value: torch.Tensor) -> None:
+        self._vertices = value
+
+
 class AnnyBodyModel(BodyModel):
     """anny's mesh skinned on the ``skeleton`` body's joints (13.7k vertices; any batch shape, differentiable)."""
 
@@ -361,14 +379,15 @@ class AnnyBodyModel(BodyModel):
         joints, rots = forward_kinematics(local, rest)
         if transl is not None:
             joints = joints + transl[..., None, :]
-        # blended transforms: x = sum_j w_j (R_j (v - J_j) + G_j)
-        trans = joints - (rots @ rest.expand(*batch, NUM_JOINTS, 3)[..., None]).squeeze(-1)
-        T = torch.cat([rots, trans[..., None]], dim=-1)  # (..., 24, 3, 4)
-        W = self.weights.to(local.dtype)
-        Tv = torch.einsum("vj,...jab->...vab", W, T)
-        Vr = self.rest_vertices(betas).to(local.dtype)
-        verts = (Tv[..., :3] @ Vr.expand(*batch, *Vr.shape[-2:])[..., None]).squeeze(-1) + Tv[..., 3]
-        return BodyOutput(joints=joints, vertices=verts, global_rots=rots)
+
+        def skin() -> torch.Tensor:  # blended transforms: x = sum_j w_j (R_j (v - J_j) + G_j)
+            trans = joints - (rots @ rest.expand(*batch, NUM_JOINTS, 3)[..., None]).squeeze(-1)
+            T = torch.cat([rots, trans[..., None]], dim=-1)  # (..., 24, 3, 4)
+            Tv = torch.einsum("vj,...jab->...vab", self.weights.to(local.dtype), T)
+            Vr = self.rest_vertices(betas).to(local.dtype)
+            return (Tv[..., :3] @ Vr.expand(*batch, *Vr.shape[-2:])[..., None]).squeeze(-1) + Tv[..., 3]
+
+        return _SkinnedOutput(joints, rots, skin)
 
     def joint_centres(self, vertices: torch.Tensor) -> torch.Tensor:
         """The mesh's joint centres ``(..., 24, 3)`` from vertices ``(..., V, 3)`` (see the module docstring)."""
