@@ -382,10 +382,10 @@ class AnnyBodyModel(BodyModel):
 
         def skin() -> torch.Tensor:  # blended transforms: x = sum_j w_j (R_j (v - J_j) + G_j)
             trans = joints - (rots @ rest.expand(*batch, NUM_JOINTS, 3)[..., None]).squeeze(-1)
-            T = torch.cat([rots, trans[..., None]], dim=-1)  # (..., 24, 3, 4)
-            Tv = torch.einsum("vj,...jab->...vab", self.weights.to(local.dtype), T)
+            T = torch.cat([rots, trans[..., None]], dim=-1).reshape(*batch, NUM_JOINTS, 12)  # (..., 24, 3x4)
+            Tv = (self.weights.to(local.dtype) @ T).reshape(*batch, -1, 3, 4)  # one GEMM: (..., V, 3, 4)
             Vr = self.rest_vertices(betas).to(local.dtype)
-            return (Tv[..., :3] @ Vr.expand(*batch, *Vr.shape[-2:])[..., None]).squeeze(-1) + Tv[..., 3]
+            return (Tv[..., :3] * Vr[..., None, :]).sum(-1) + Tv[..., 3]
 
         return _SkinnedOutput(joints, rots, skin)
 
