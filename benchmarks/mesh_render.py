@@ -1,11 +1,13 @@
 """Mesh body costs on the CPU: posing (skinning) per frame and headless rendering per frame.
 
     python benchmarks/mesh_render.py [--source anny|base] [--cache-dir .cache/glamr] [--frames 60]
+                                     [--result-dir outputs/video/<clip> --video <clip.mp4>]
 
 Posing: ``AnnyBodyModel`` on a 300-frame walk, ms per frame and person (batched, as the exports do).
 Rendering: pyrender (EGL, Mesa llvmpipe) of one and two people at 640x480 and 960x540, ms per frame,
 mesh upload included; "overlay" adds the compositing over a video frame. The template is built first when
-the cache folder has none (once; 1.5-4 min for source=anny).
+the cache folder has none (once; 1.5-4 min for source=anny). With ``--result-dir`` (a ``demo.py video=...``
+output folder) and ``--video``: the wall time the mesh adds to that clip's overlay and viser exports.
 """
 from __future__ import annotations
 
@@ -22,7 +24,11 @@ def main() -> None:
     ap.add_argument("--source", default="anny", choices=["anny", "base"])
     ap.add_argument("--cache-dir", default=".cache/glamr")
     ap.add_argument("--frames", type=int, default=60, help="rendered frames per setting")
+    ap.add_argument("--result-dir", default=None, help="a demo.py video=... output folder")
+    ap.add_argument("--video", default=None, help="the clip of --result-dir")
     args = ap.parse_args()
+    if args.result_dir:
+        return export_costs(args)
 
     from glamr.body.anny import AnnyBodyModel, load_template
     from glamr.geometry import intrinsics_from_image_size
@@ -71,7 +77,8 @@ def main() -> None:
                     Tw = np.eye(4)
                     Tw[:3, :3] = np.stack([x, y, z])
                     Tw[:3, 3] = -Tw[:3, :3] @ C
-                    items = [(verts[k] + np.array([0.0, 1.0 * i, 0.0]), faces, (0.9, 0.35, 0.25)) for i in range(people)]
+                    items = [(verts[k] + np.array([0.0, 1.0 * i, 0.0]), faces, (0.9, 0.35, 0.25))
+                             for i in range(people)]
                     t0 = time.perf_counter()
                     rgba, _ = r.render(items, Tw)
                     t1 = time.perf_counter()
@@ -82,6 +89,32 @@ def main() -> None:
                         comp.append(t2 - t0)
             print(f"render {W}x{H}, {people} person(s): {np.median(times) * 1e3:.1f} ms per frame "
                   f"(overlay incl. compositing {np.median(comp) * 1e3:.1f} ms)")
+
+
+def export_costs(args) -> None:
+    import tempfile
+    from pathlib import Path
+
+    from glamr.body import SkeletonBodyModel
+    from glamr.video import export
+    from glamr.video.frames import iter_frames
+    from glamr.video.view import load_output
+
+    if not args.video:
+        raise SystemExit("--result-dir needs --video (the clip it was made from)")
+    scene, result = load_output(args.result_dir)
+    mesh = export.mesh_body_for(SkeletonBodyModel(), "mesh", args.cache_dir)
+    with tempfile.TemporaryDirectory() as tmp:
+        for draw in ("skeleton", "mesh"):
+            t0 = time.perf_counter()
+            export.render_overlay(iter_frames(args.video), scene, result, Path(tmp) / f"{draw}.mp4", progress=False,
+                                  mesh_body=mesh, draw=draw)
+            t1 = time.perf_counter()
+            export.viser_scene(scene, result, Path(tmp) / f"{draw}.viser", mesh_body=mesh, draw=draw)
+            t2 = time.perf_counter()
+            size = (Path(tmp) / f"{draw}.viser").stat().st_size / 1e6
+            print(f"draw={draw}: overlay {t1 - t0:.1f} s, viser {t2 - t1:.1f} s ({size:.2f} MB), "
+                  f"{scene.num_frames} frames at {scene.image_size[0]}x{scene.image_size[1]}")
 
 
 if __name__ == "__main__":

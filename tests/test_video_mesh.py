@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 pytest.importorskip("anny")
 pytest.importorskip("pyrender")
@@ -158,3 +157,16 @@ def test_export_draw_key_picks_the_drawn_body(mesh_body, tmp_path_factory):
     assert mesh_body_for(body, str(cfg.export.draw), cfg.paths.cache_dir) is body  # the body's own mesh
     with pytest.raises(UserError, match="export.draw"):
         mesh_body_for(body, "wire", cfg.paths.cache_dir)
+
+
+def test_mesh_drawing_without_the_extra_is_one_line(tmp_path, monkeypatch):
+    import sys
+
+    from glamr.body import SkeletonBodyModel
+    from glamr.utils.errors import UserError
+    from glamr.video.export import mesh_body_for
+
+    monkeypatch.setitem(sys.modules, "anny", None)  # as if the [mesh] extra were not installed
+    with pytest.raises(UserError, match=r"\[mesh\].*export\.draw=skeleton"):
+        mesh_body_for(SkeletonBodyModel(), "mesh", tmp_path)  # an empty cache folder: the template must be built
+    assert mesh_body_for(SkeletonBodyModel(), "skeleton", tmp_path) is None

@@ -32,7 +32,6 @@ blending, a few seconds instead of anny's 1.5-4 min model build): for tests and 
 from __future__ import annotations
 
 import hashlib
-import logging
 import os
 import shutil
 import tempfile
@@ -46,8 +45,6 @@ from ..utils.errors import UserError
 from .base import BodyModel, BodyOutput, forward_kinematics
 from .joints import JOINT_INDEX, NUM_JOINTS, SMPL_JOINT_NAMES, SMPL_PARENTS
 from .skeleton import NEUTRAL_HEIGHT, SkeletonBodyModel
-
-log = logging.getLogger(__name__)
 
 __all__ = ["AnnyBodyModel", "AnnyTemplate", "BONE_TO_JOINT", "JOINT_FROM_BONE", "DIRECTION_CHILD",
            "template_file", "load_template", "build_template", "MESH_EXTRA_HINT"]
@@ -286,7 +283,7 @@ def build_template(cache_dir: str | os.PathLike, source: str = "anny") -> Path:
     if path.is_file():
         return path
     path.parent.mkdir(parents=True, exist_ok=True)
-    log.info("building the anny body template (once) into %s", path)
+    print(f"building the anny body template once (anny: 1.5-4 min on a CPU) -> {path}", flush=True)
     if source == "anny":
         work = Path(tempfile.mkdtemp(prefix="anny-build-", dir=path.parent))
         try:

@@ -215,8 +215,13 @@ def mesh_body_for(body: BodyModel, draw: str, cache_dir: str | os.PathLike = ".c
     if getattr(body, "has_vertices", False):
         return body
     from ..body.anny import AnnyBodyModel, load_template
+    from ..utils.errors import UserError
 
-    return AnnyBodyModel(load_template(cache_dir, "anny"), height=float(getattr(body, "height", 1.70)))
+    try:
+        tpl = load_template(cache_dir, "anny")
+    except UserError as e:
+        raise UserError(f"{e}; or draw stick figures: export.draw=skeleton") from None
+    return AnnyBodyModel(tpl, height=float(getattr(body, "height", 1.70)))
 
 
 def posed_vertices(mesh_body: BodyModel, result: ResultRecord, person: int, frames: np.ndarray) -> np.ndarray:
