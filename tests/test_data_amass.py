@@ -96,9 +96,9 @@ def test_no_valid_sequence_is_a_clear_error(tmp_path):
     (root / "X").mkdir(parents=True)
     (root / "X" / "a_poses.npz").write_bytes(b"garbage")
     with pytest.warns(RuntimeWarning, match="a_poses.npz"):
-        with pytest.raises(UserError, match="no valid motion sequence"):
+        with pytest.raises(UserError, match=r"no usable motion sequence .*1 skipped; first: .*a_poses.npz: not a readable"):
             load_source({"source": "amass", "root": str(root)}, SkeletonBodyModel(), progress=False)
-    with pytest.raises(UserError, match="data.root"):
+    with pytest.raises(UserError, match=r"data.root=.*https://amass.is.tue.mpg.de/"):
         load_source({"source": "amass", "root": str(tmp_path / "missing")}, SkeletonBodyModel(), progress=False)
 
 

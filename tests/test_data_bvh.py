@@ -92,11 +92,11 @@ def test_retarget_bone_directions_match_bvh_fk(cmu, name):
     torch.set_num_threads(1)
     err, pairs = _bone_errors(cmu / name)
     assert len(pairs) >= 20  # legs, feet, spine, neck, collars, arms, hands
-    assert err.mean() < 5.0, f"mean bone direction error {err.mean():.2f} deg"
+    assert err.mean() < 2.0, f"mean bone direction error {err.mean():.2f} deg"
     # limbs are exact; the residue is the rest-pose difference of the branching torso / pelvis joints
     limbs = [i for i, (p, c) in enumerate(pairs) if SMPL_JOINT_NAMES[p] not in ("pelvis", "spine2", "spine3")]
     assert err[:, limbs].max() < 0.5
-    assert err.max() < 20.0
+    assert err.max() < 5.0
 
 
 def test_bvh_record_world_frame_and_fps(cmu):
@@ -121,13 +121,17 @@ def test_bvh_record_world_frame_and_fps(cmu):
 def test_joint_map_presets_and_user_map(cmu):
     bvh = parse_bvh(cmu / "martial_04.bvh")
     auto = resolve_joint_map("auto", bvh)
-    assert auto == resolve_joint_map("cmu_poser", bvh) and len(auto) == 23  # all but spine3
-    user = resolve_joint_map({"pelvis": "hip", "left_hip": "lThigh", "left_knee": "lShin"}, bvh)
-    assert set(user) == {0, 1, 4}
+    assert auto == resolve_joint_map("cmu_poser", bvh) and len(auto) == 24  # spine3 between chest and neck
+    user = {"pelvis": "hip", "left_hip": "lThigh", "left_knee": "lShin", "left_ankle": "lFoot", "right_hip": "rThigh",
+            "right_knee": "rShin", "right_ankle": "rFoot", "spine1": "abdomen", "head": "head",
+            "left_shoulder": "lShldr", "left_elbow": "lForeArm", "left_wrist": "lHand", "right_shoulder": "rShldr",
+            "right_elbow": "rForeArm", "right_wrist": "rHand"}
+    assert set(resolve_joint_map(user, bvh)) == {0, 1, 2, 3, 4, 5, 7, 8, 15, 16, 17, 18, 19, 20, 21}
+    from glamr.data.bvh import JointMapError
     from glamr.utils.errors import UserError
 
-    with pytest.raises(UserError, match="pelvis"):
-        resolve_joint_map({"left_knee": "lShin"}, bvh)
+    with pytest.raises(JointMapError, match="missing pelvis"):  # a map without the joints the body needs
+        resolve_joint_map({k: v for k, v in user.items() if k != "pelvis"}, bvh)
     with pytest.raises(UserError, match="preset"):
         resolve_joint_map("nope", bvh)
     # the Hips/LeftUpLeg preset on a renamed copy of the same skeleton
@@ -139,7 +143,8 @@ def test_joint_map_presets_and_user_map(cmu):
     bvh.names = [rename.get(n.split("/")[0], n.split("/")[0]) + ("/end" if n.endswith("/end") else "")
                  for n in bvh.names]
     hips = resolve_joint_map("auto", bvh)
-    assert hips == resolve_joint_map("cmu_hips", bvh) and {0, 1, 4, 7, 10, 16, 18, 20} <= set(hips)
+    assert hips == resolve_joint_map("cmu_hips", bvh) == resolve_joint_map("cmuconvert", bvh)
+    assert {0, 1, 4, 7, 10, 16, 18, 20} <= set(hips)
 
 
 def test_prepare_cli_bvh(cmu, cfg_factory, capsys):

@@ -1,4 +1,4 @@
-"""Schemas of the ``data`` group (``synthetic``, ``amass``, ``bvh``): all build ``MotionDataModule``."""
+"""Schemas of the ``data`` group (``synthetic``, ``amass``, ``bvh``, ``mix``): all build ``MotionDataModule``."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -63,14 +63,25 @@ class BVHDataConfig(DataConfig):
     source: str = "bvh"
     root: str = "???"
     fps_override: Any = None  # null (header), a number, or {file-stem glob: fps}
-    joint_map: Any = "auto"  # auto | cmu_poser | cmu_hips | {smpl_joint: bvh_joint | [candidates] | {joint: weight}}
+    # auto | cmu_poser | cmuconvert | maya | mixamo | lafan | {smpl_joint: bvh_joint | [candidates] | {joint: weight}}
+    joint_map: Any = "auto"
     unit_scale: Any = "auto"  # auto | m | cm | mm | inch | metres per file unit
     up_axis: str = "y"
     val_fraction: float = 0.1
     test_fraction: float = 0.1
 
 
+@dataclass
+class MixDataConfig(DataConfig):
+    _target_: str = "glamr.data.mix.MixDataModule"
+    source: str = "mix"
+    # list of {source: synthetic | amass | bvh, name: label (default: the source), weight: w > 0, that source's keys}
+    sources: List[Any] = field(default_factory=lambda: [{"name": "procedural", "source": "synthetic", "weight": 1.0}])
+    test_source: Optional[str] = None  # test one member only (null: all)
+
+
 def register() -> None:
     store("data", "synthetic_schema", SyntheticDataConfig)
     store("data", "amass_schema", AMASSDataConfig)
     store("data", "bvh_schema", BVHDataConfig)
+    store("data", "mix_schema", MixDataConfig)

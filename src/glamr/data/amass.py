@@ -116,8 +116,12 @@ def read_amass_npz(path: str | Path, name: str, fps_out: float = CANONICAL_FPS) 
                          betas=betas.astype(np.float32), gender=gender,
                          meta={"file": str(path), "source_fps": fps, "pose_dims": int(poses.shape[1])})
     pieces = split_finite(seq)
+    if not pieces:
+        raise BadFile(path, "poses", "no run of 2 or more finite frames")
     if len(pieces) != 1 or pieces[0] is not seq:
         bad = T - sum(p.num_frames for p in pieces)
         log.warning("%s: key 'poses'/'trans': %d non-finite frame(s) dropped, %d clean piece(s) kept", path, bad,
                     len(pieces))
+        for p in pieces:
+            p.meta["dropped_frames"] = bad
     return [resample_sequence(p, fps_out) for p in pieces]

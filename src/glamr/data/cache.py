@@ -7,7 +7,8 @@ time, so a cache is rebuilt when a source file changes and skipped when it is ne
 Arrays of a split (N frames over S sequences, concatenated; K = the body model's shape dims):
 ``root_orient (N, 3)``, ``body_pose (N, 23, 3)``, ``trans (N, 3)``, ``joints (N, 24, 3)`` world,
 ``joints_local (N, 24, 3)`` (no root rotation / translation), ``betas (S, K)``, ``offsets (S + 1,)``,
-``names (S,)``, ``genders (S,)``, ``fps ()``.
+``names (S,)``, ``genders (S,)``, ``weights (S,)`` (training-window sampling weight per frame; ones except
+for ``data=mix``), ``fps ()``.
 """
 from __future__ import annotations
 
@@ -34,10 +35,10 @@ log = logging.getLogger(__name__)
 
 __all__ = ["CACHE_VERSION", "MotionArrays", "cache_folder", "prepare_cache", "load_split", "sequences_to_arrays"]
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 #: data keys that change what a source yields (everything else, e.g. batch size, does not)
 _SOURCE_KEYS = ("source", "root", "num_sequences", "num_frames", "seed", "val_fraction", "test_fraction",
-                "test_subsets", "val_subsets", "up_axis", "fps_override", "joint_map", "unit_scale", "target_fps")
+                "test_subsets", "val_subsets", "up_axis", "fps_override", "joint_map", "unit_scale", "target_fps", "sources")
 
 
 @dataclass
@@ -54,6 +55,11 @@ class MotionArrays:
     names: np.ndarray
     genders: np.ndarray
     fps: float
+    weights: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.weights is None:
+            self.weights = np.ones(self.offsets.shape[0] - 1, np.float64)
 
     @property
     def num_sequences(self) -> int:
@@ -95,6 +101,10 @@ def cache_folder(cfg: Any, body_cfg: Any) -> Path:
 
 
 def _file_list(cfg: Any) -> list[list]:
+    if _get(cfg, "source") == "mix":
+        from .mix import mix_members
+
+        return [[f"{name}/{rel}", size, mtime] for name, m in mix_members(cfg).items() for rel, size, mtime in _file_list(m)]
     files = source_files(cfg)
     root = Path(str(_get(cfg, "root", "."))).expanduser()
     out = []
@@ -109,7 +119,7 @@ def sequences_to_arrays(seqs: list[MotionSequence], body: torch.nn.Module, progr
     """Concatenate sequences and compute their joints through ``body`` (non-finite frames cut out)."""
     K = max(int(getattr(body, "num_betas", 0)), 1)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("root_orient", "body_pose", "trans", "joints", "joints_local")}
-    betas, names, genders, lengths = [], [], [], []
+    betas, names, genders, lengths, weights = [], [], [], [], []
     fps = float(seqs[0].fps) if seqs else 30.0
     with torch_threads(1):
         for seq in tqdm(seqs, desc=desc, disable=not progress, leave=False):
@@ -130,18 +140,20 @@ def sequences_to_arrays(seqs: list[MotionSequence], body: torch.nn.Module, progr
                 names.append(seq.name)
                 genders.append(seq.gender)
                 lengths.append(b - a)
+                weights.append(float(seq.meta.get("sample_weight", 1.0)))
     cat = {k: (np.concatenate(v).astype(np.float32) if v else np.zeros((0,) + shape, np.float32))
            for (k, v), shape in zip(parts.items(), [(3,), (23, 3), (3,), (24, 3), (24, 3)])}
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     return MotionArrays(**cat, betas=np.asarray(betas, np.float32).reshape(-1, K), offsets=offsets,
-                        names=np.asarray(names, dtype=str), genders=np.asarray(genders, dtype=str), fps=fps)
+                        names=np.asarray(names, dtype=str), genders=np.asarray(genders, dtype=str), fps=fps,
+                        weights=np.asarray(weights, np.float64))
 
 
 def _save(path: Path, arr: MotionArrays) -> None:
     with atomic_path(path, suffix=".npz") as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **{k: getattr(arr, k) for k in ("root_orient", "body_pose", "trans", "joints", "joints_local",
-                                                          "betas", "offsets", "names", "genders")},
+                                                          "betas", "offsets", "names", "genders", "weights")},
                      fps=np.float64(arr.fps))
 
 
@@ -151,7 +163,8 @@ def load_split(path: str | Path) -> MotionArrays:
     try:
         with np.load(path, allow_pickle=False) as d:
             arr = MotionArrays(**{k: d[k] for k in ("root_orient", "body_pose", "trans", "joints", "joints_local",
-                                                    "betas", "offsets", "names", "genders")}, fps=float(d["fps"]))
+                                                    "betas", "offsets", "names", "genders")}, fps=float(d["fps"]),
+                              weights=d["weights"] if "weights" in d.files else None)
     except (OSError, KeyError, ValueError) as e:
         raise UserError(f"{path}: unreadable prepared split ({e}): delete it (or set data.rebuild=true) and rerun") from None
     if arr.offsets[-1] != arr.root_orient.shape[0] or not all(
@@ -191,10 +204,10 @@ def prepare_cache(cfg: Any, body: torch.nn.Module | None = None, body_cfg: Any =
         _save(folder / f"{split}.npz", arr)
         counts[split] = {"sequences": arr.num_sequences, "frames": arr.num_frames}
     write_json_atomic(manifest_path, {"fingerprint": fingerprint, "counts": counts, "files": report.files,
-                                      "skipped": report.skipped, "pid": os.getpid()})
-    log.info("prepared %s -> %s (%s; %d file(s) skipped)", _get(cfg, "source"), folder,
+                                      "skipped": report.skipped, "dropped": report.dropped, "pid": os.getpid()})
+    log.info("prepared %s -> %s (%s; %d file(s) skipped, %d bad frame(s) dropped)", _get(cfg, "source"), folder,
              ", ".join(f"{k} {v['sequences']} seq / {v['frames']} frames" for k, v in counts.items()),
-             len(report.skipped))
+             len(report.skipped), report.frames_dropped)
     return folder
 
 

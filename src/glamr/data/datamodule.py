@@ -96,7 +96,7 @@ class WindowDataset(Dataset):
             self.fixed = np.zeros((0, 2), np.int64)
             self.length = 0
             return
-        w = lengths[self.eligible].astype(np.float64)
+        w = lengths[self.eligible] * arrays.weights[self.eligible]  # data=mix: per-member weights
         self.cum = np.cumsum(w) / w.sum()
         if random_windows:
             self.length = int(num_windows or 0)
@@ -190,8 +190,9 @@ class MotionDataModule(L.LightningDataModule):
         occlusion = _plain(occlusion) if occlusion is not None else {}
         options = {k: _plain(v) for k, v in options.items()}
         self.save_hyperparameters(logger=False)
-        if int(window) < 1:
-            raise UserError(f"data.window={window}: must be >= 1")
+        from .sources import check_data_config  # settings and data folders, before anything is built
+
+        check_data_config(dict(options, source=source, batch_size=batch_size, window=window))
         self.body_cfg = body
         self.window = int(window)
         self.seed = int(seed)

@@ -1,4 +1,4 @@
-"""Prepare (cache) a motion source: ``python -m glamr.data.prepare data=synthetic|amass|bvh data.root=...``.
+"""Prepare (cache) a motion source: ``python -m glamr.data.prepare data=synthetic|amass|bvh|mix data.root=...``.
 
 Reads every file of the source (progress bar), resamples to 30 fps, computes body-model joints and writes
 one file per split (see :mod:`glamr.data.cache`); does nothing when the cache is newer than its sources.
@@ -21,13 +21,17 @@ register_configs()
 @report_user_errors
 def run(cfg: DictConfig) -> str:
     from .cache import prepare_cache, read_manifest
+    from .sources import check_data_config
 
     data = OmegaConf.to_container(cfg.data, resolve=True)
     body_cfg = data.pop("body", None)
+    check_data_config(data)
     folder = prepare_cache(data, body_cfg=body_cfg, force=bool(data.get("rebuild", False)))
     manifest = read_manifest(folder)
     counts = ", ".join(f"{k}: {v['sequences']} sequences / {v['frames']} frames" for k, v in manifest["counts"].items())
-    print(f"prepared {data['source']} in {folder} ({counts}; {len(manifest.get('skipped', []))} file(s) skipped)")
+    dropped = sum(int(d[1]) for d in manifest.get("dropped", []))
+    print(f"prepared {data['source']} in {folder} ({counts}; {len(manifest.get('skipped', []))} file(s) skipped, "
+          f"{dropped} bad frame(s) dropped)")
     return str(folder)
 
 

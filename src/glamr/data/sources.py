@@ -1,8 +1,10 @@
 """Motion sources behind one loader: ``load_source(cfg, body) -> {split: [MotionSequence]}``.
 
-``cfg`` is a ``data`` config (``source: synthetic | amass | bvh`` plus that source's keys). Bad files are
-skipped with one warning each naming the file and the key; the :class:`LoadReport` counts them, and a
-source that yields no valid sequence raises :class:`~glamr.utils.errors.UserError`.
+``cfg`` is a ``data`` config (``source: synthetic | amass | bvh | mix`` plus that source's keys). Bad files
+are skipped with one warning each naming the file and the reason (an unknown joint naming, a broken
+header, ...), bad frames (non-finite values) are cut out with a count; the :class:`LoadReport` records
+both, and a source that yields no usable sequence raises :class:`~glamr.utils.errors.UserError` naming the
+first reason. :func:`check_data_config` validates the settings and data paths before anything is built.
 """
 from __future__ import annotations
 
@@ -26,7 +28,11 @@ log = logging.getLogger(__name__)
 __all__ = ["LoadReport", "load_source", "source_files", "SPLITS", "SOURCES"]
 
 SPLITS = ("train", "val", "test")
-SOURCES = ("synthetic", "amass", "bvh")
+SOURCES = ("synthetic", "amass", "bvh", "mix")
+AMASS_URL = "https://amass.is.tue.mpg.de/"
+_ROOT_WHAT = {"amass": f"a folder of AMASS .npz files (<root>/<Subset>/<subject>/<seq>_poses.npz; download the "
+                       f"SMPL+H body data from {AMASS_URL} after registering)",
+              "bvh": "a folder of .bvh files (e.g. from the CMU motion capture database)"}
 
 
 @dataclass
@@ -35,6 +41,15 @@ class LoadReport:
 
     files: int = 0
     skipped: list[tuple[str, str]] = field(default_factory=list)  # (file, reason)
+    dropped: list[tuple[str, int, str]] = field(default_factory=list)  # (file, frames, reason)
+
+    @property
+    def frames_dropped(self) -> int:
+        return sum(n for _, n, _ in self.dropped)
+
+    def drop(self, path: Any, frames: int, why: str) -> None:
+        log.warning("%s: %d bad frame(s) dropped (%s); the rest of the file is kept", path, frames, why)
+        self.dropped.append((str(path), int(frames), why))
 
     def skip(self, path: Any, key: str, why: str) -> None:
         msg = f"{path}: {('key ' + repr(key) + ': ') if key else ''}{why}; skipped"
@@ -51,23 +66,58 @@ def _get(cfg: Any, key: str, default: Any = None) -> Any:
     return getattr(cfg, key, default)
 
 
-def _root(cfg: Any, what: str) -> Path:
+def _root(cfg: Any, what: str, key: str = "data.root") -> Path:
     root = _get(cfg, "root")
     if root in (None, "", "???"):
-        raise UserError(f"data.root is not set: set data.root=... to {what}")
+        raise UserError(f"{key} is not set: set {key}=... to {what}")
     p = Path(str(root)).expanduser()
     if not p.is_dir():
-        raise MissingFileError(p, "data.root", what)
+        raise MissingFileError(p, key, what)
     return p
+
+
+def check_data_config(cfg: Any, prefix: str = "data") -> None:
+    """One-line :class:`UserError` for a bad ``data`` setting or a missing data folder, before anything is built."""
+    source = _get(cfg, "source")
+    if source not in SOURCES:
+        raise UserError(f"{prefix}.source={source!r}: choose one of {', '.join(SOURCES)}")
+    for key in ("batch_size", "window"):
+        v = _get(cfg, key)
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 1):
+            raise UserError(f"{prefix}.{key}={v!r}: must be a whole number >= 1")
+    if source in _ROOT_WHAT:
+        _root(cfg, _ROOT_WHAT[source], f"{prefix}.root")
+    if source == "bvh":
+        from .bvh import check_fps_override, unit_scale_of
+        from .bvh_presets import check_joint_map
+
+        try:
+            check_fps_override(_plain(_get(cfg, "fps_override")))
+            check_joint_map(_plain(_get(cfg, "joint_map", "auto")))
+            if _get(cfg, "unit_scale", "auto") not in (None, "auto"):
+                unit_scale_of(_get(cfg, "unit_scale"), None)
+            if _get(cfg, "up_axis", "y") not in ("y", "z"):
+                raise UserError(f"data.up_axis={_get(cfg, 'up_axis')!r}: choose y or z")
+        except UserError as e:
+            raise UserError(str(e).replace("data.", f"{prefix}.", 1)) from None
+    if source == "mix":
+        from .mix import mix_members
+
+        for name, member in mix_members(cfg).items():
+            check_data_config(member, f"{prefix}.sources.{name}")
 
 
 def source_files(cfg: Any) -> list[Path]:
     """The files a source reads (empty for ``synthetic``), for cache fingerprints."""
     source = _get(cfg, "source")
     if source == "amass":
-        return find_amass_files(_root(cfg, "a folder of AMASS .npz files"))
+        return find_amass_files(_root(cfg, _ROOT_WHAT["amass"]))
     if source == "bvh":
-        return sorted(_root(cfg, "a folder of .bvh files").rglob("*.bvh"))
+        return sorted(_root(cfg, _ROOT_WHAT["bvh"]).rglob("*.bvh"))
+    if source == "mix":
+        from .mix import mix_members
+
+        return [f for m in mix_members(cfg).values() for f in source_files(m)]
     return []
 
 
@@ -91,6 +141,10 @@ def load_source(cfg: Any, body: torch.nn.Module, report: LoadReport | None = Non
     """All sequences of a source by split (``train``, ``val``, ``test``), at ``cfg.target_fps`` (30)."""
     report = report if report is not None else LoadReport()
     source = _get(cfg, "source")
+    if source == "mix":
+        from .mix import load_mix
+
+        return load_mix(cfg, body, report, progress)
     loaders: dict[str, Callable[..., dict[str, list[MotionSequence]]]] = {
         "synthetic": _load_synthetic, "amass": _load_amass, "bvh": _load_bvh}
     if source not in loaders:
@@ -101,9 +155,10 @@ def load_source(cfg: Any, body: torch.nn.Module, report: LoadReport | None = Non
     if report.skipped:
         log.warning("%s: %d of %d file(s) skipped (see the warnings above)", source, len(report.skipped), report.files)
     if total == 0:
-        raise UserError(f"data={source}: no valid motion sequence"
-                        + (f" in {_get(cfg, 'root')} ({report.files} file(s) read, {len(report.skipped)} skipped)"
-                           if source != "synthetic" else "")
+        first = f"; first: {report.skipped[0][0]}: {report.skipped[0][1]}" if report.skipped else ""
+        raise UserError(f"data={source}: no usable motion sequence"
+                        + (f" in {_get(cfg, 'root')} ({report.files} file(s) read, {len(report.skipped)} skipped"
+                           f"{first})" if source != "synthetic" else "")
                         + ": check data.root and the warnings above")
     log.info("%s: %s", source, ", ".join(f"{k} {len(v)} sequences" for k, v in splits.items()))
     return splits
@@ -128,7 +183,7 @@ def _load_synthetic(cfg: Any, body: torch.nn.Module, report: LoadReport, progres
 
 
 def _load_amass(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: bool) -> dict[str, list]:
-    root = _root(cfg, "a folder of AMASS .npz files (<root>/<Subset>/<subject>/<seq>_poses.npz)")
+    root = _root(cfg, _ROOT_WHAT["amass"])
     files = find_amass_files(root)
     report.files = len(files)
     if not files:
@@ -147,6 +202,9 @@ def _load_amass(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: b
         except BadFile as e:
             report.skip(e.path, e.key, e.why)
             continue
+        bad = sum(int(p.meta.get("dropped_frames", 0)) for p in pieces[:1])
+        if bad:
+            report.drop(path, bad, "non-finite poses / trans")
         if up_axis == "y":
             from .bvh import Y_UP_TO_Z_UP
             from .resample import rotate_world
@@ -163,7 +221,7 @@ def _load_amass(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: b
 def _load_bvh(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: bool) -> dict[str, list]:
     from .bvh import load_bvh
 
-    root = _root(cfg, "a folder of .bvh files (e.g. from the CMU motion capture database)")
+    root = _root(cfg, _ROOT_WHAT["bvh"])
     files = sorted(root.rglob("*.bvh"))
     report.files = len(files)
     if not files:
@@ -179,6 +237,8 @@ def _load_bvh(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: boo
         except (ValueError, OSError, UnicodeError) as e:
             report.skip(path, "", str(e).replace(f"{path}: ", ""))
             continue
+        if seq.meta.get("dropped_frames"):
+            report.drop(path, seq.meta["dropped_frames"], "non-finite channel values")
         for piece in split_finite(seq):
             seqs.append(resample_sequence(piece, fps))
     assign = _holdout(sorted({s.name.split("#")[0] for s in seqs}), {"test": float(_get(cfg, "test_fraction", 0.1)),
