@@ -25,15 +25,19 @@ def main() -> None:
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--shared", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "bvh"))
+    ap.add_argument("--only", choices=("poser", "cmuconvert", "bandai"), nargs="*", default=None)
     args = ap.parse_args()
     shared = Path(args.shared)
     cmu = sorted((shared / "cmu_dance").glob("*.bvh"))
     bandai = sorted((shared / "bandai_locomotion").glob("*.bvh"))
     body = SkeletonBodyModel()
     with tempfile.TemporaryDirectory() as tmp:
-        renamed = [rename_to_cmuconvert(f, Path(tmp) / f"{f.stem}_cmuconvert.bvh") for f in cmu]
+        renamed = [rename_to_cmuconvert(f, Path(tmp) / f"{f.stem}_cmuconvert.bvh") for f in cmu] \
+            if not args.only or "cmuconvert" in args.only else []
         groups = {"CMU Poser-style, auto": cmu, "cmuconvert / 3ds Max naming, auto": renamed,
                   "Maya/MotionBuilder six-channel (Bandai), auto": bandai}
+        keys = dict(zip(("poser", "cmuconvert", "bandai"), groups))
+        groups = {keys[k]: groups[keys[k]] for k in (args.only or keys)}
         print("| source, settings | files | joints mapped | bone-direction error | hinge twist error | "
               "frame twist error | root speed (imported / raw) | walk speed (m/s) |")
         print("|---|---:|---|---:|---:|---:|---:|---:|")

@@ -131,12 +131,14 @@ def _rest_joints(body: torch.nn.Module) -> torch.Tensor:
 
 
 def load_bvh(path: str | Path, body: torch.nn.Module, joint_map: Any = "auto", unit_scale: Any = "auto",
-             up_axis: str = "y", fps_override: Any = None, name: str | None = None) -> MotionSequence:
+             up_axis: str = "y", fps_override: Any = None, name: str | None = None,
+             with_retarget: bool = False) -> MotionSequence | tuple[MotionSequence, dict]:
     """One BVH file -> a :class:`MotionSequence` at the file's frame rate (world z-up, metres).
 
     Raises :class:`BadBVH` (a ``ValueError``; :class:`JointMapError` for a map that does not fit) for a file
     that cannot be used, :class:`UserError` for a bad setting. Non-finite frames come back as NaN rows
     (``meta["dropped_frames"]`` counts them); :func:`glamr.data.resample.split_finite` cuts there.
+    ``with_retarget``: also return :func:`retarget`'s output (finite frames only).
     """
     path = Path(path)
     bvh = parse_bvh(path)
@@ -176,7 +178,8 @@ def load_bvh(path: str | Path, body: torch.nn.Module, joint_map: Any = "auto", u
                          meta={"file": str(path), "header_fps": bvh.fps, "unit_scale": scale,
                                "translation_mode": bvh.translation_mode, "tpose_rest": out["tpose"],
                                "mapped": len(mapped), "leg_ratio": ratio, "dropped_frames": dropped})
-    return ground_sequence(seq, body)
+    seq = ground_sequence(seq, body)
+    return (seq, out) if with_retarget else seq
 
 
 def ground_sequence(seq: MotionSequence, body: torch.nn.Module, percentile: float = 2.0,

@@ -21,8 +21,8 @@ import torch
 
 from ..body import SMPL_JOINT_NAMES, SkeletonBodyModel
 from ..utils.errors import UserError, report_user_errors
-from .bvh import (BadBVH, bvh_fk, check_retarget, choose_preset, load_bvh, parse_bvh, retarget, skeleton_span,
-                  unit_scale_of, UNITS)
+from .bvh import (UNITS, BadBVH, bvh_fk, check_retarget, choose_preset, load_bvh, parse_bvh, skeleton_span,
+                  unit_scale_of)
 from .bvh_presets import JointMapError, map_coverage, resolve_joint_map
 
 __all__ = ["inspect_file", "walking_speed", "main"]
@@ -94,9 +94,9 @@ def inspect_file(path: Path, body: Any, joint_map: Any = "auto", unit_scale: Any
     try:
         jmap = resolve_joint_map(joint_map, bvh)
         info["map"], info["map_coverage"] = _map_text(jmap, bvh), map_coverage(jmap)
-        seq = load_bvh(path, body, joint_map=joint_map, unit_scale=unit_scale, up_axis=up_axis, fps_override=fps)
+        seq, out = load_bvh(path, body, joint_map=joint_map, unit_scale=unit_scale, up_axis=up_axis, fps_override=fps,
+                            with_retarget=True)
         rest = body.rest_joints(torch.zeros(body.num_betas)).reshape(24, 3).double()
-        out = retarget(bvh, rest, joint_map, unit_scale=info["unit_scale"], up_axis=up_axis)
         with torch.no_grad():
             j = body(torch.as_tensor(out["body_pose"]).float(), global_orient=torch.as_tensor(out["root_orient"]).float(),
                      transl=torch.as_tensor(out["trans"]).float()).joints.double().numpy()
