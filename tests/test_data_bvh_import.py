@@ -474,7 +474,7 @@ def test_mix_of_sources_weights_and_per_source_test(tmp_path, cfg_factory):
     for i in range(4):
         (root / f"c{i}.bvh").write_text(make_bvh(NAMINGS["lafan"], frames=90, seed=i))
     cfg = cfg_factory("train", [
-        "data=mix", "data.window=20", "data.batch_size=4",
+        "data=mix", "data.window=20", "data.batch_size=4", "data.test_source=clips", "data.test_windows=4",
         f"data.sources=[{{name: proc, source: synthetic, weight: 1.0, num_sequences: 8, num_frames: 60}}, "
         f"{{name: clips, source: bvh, root: {root}, weight: 3.0, test_fraction: 0.25, val_fraction: 0.25}}]"])
     import hydra
@@ -492,9 +492,25 @@ def test_mix_of_sources_weights_and_per_source_test(tmp_path, cfg_factory):
     seqs, _, _ = ds._locate(list(range(2000)))
     drawn = source_of(a.names[seqs])
     assert 0.70 < float((drawn == "clips").mean()) < 0.80
-    dm.test_source = "clips"
-    test = dm.dataset("test")
-    assert set(source_of(test.a.names)) == {"clips"}
+    assert dm.test_source == "clips"  # data.test_source narrows the test split to one member
+    assert set(source_of(dm.dataset("test").a.names)) == {"clips"}
+    dm.test_source = None
+    assert set(source_of(dm.dataset("test").a.names)) == {"proc", "clips"}
+    # metrics per member: one test run each
+    import lightning as L
+
+    from conftest import TINY_INFILLER
+    from glamr.data.mix import test_per_source
+    from glamr.models.infiller import InfillerModule
+
+    model = InfillerModule(body={"_target_": "glamr.body.SkeletonBodyModel"}, net=TINY_INFILLER, window=20,
+                           num_samples=1)
+    trainer = L.Trainer(accelerator="cpu", logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        enable_model_summary=False, limit_test_batches=1)
+    res = test_per_source(trainer, model, dm)
+    assert list(res) == ["proc", "clips"] and dm.test_source is None
+    assert all(np.isfinite(r["test/slerp_pa_mpjpe"]) for r in res.values())
+    assert res["proc"]["test/slerp_pa_mpjpe"] != res["clips"]["test/slerp_pa_mpjpe"]
     with pytest.raises(UserError, match="data.sources.clips.weight"):
         from glamr.data.mix import mix_members
 
