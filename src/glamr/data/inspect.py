@@ -23,7 +23,7 @@ from ..body import SMPL_JOINT_NAMES, SkeletonBodyModel
 from ..utils.errors import UserError, report_user_errors
 from .bvh import (UNITS, BadBVH, bvh_fk, check_retarget, choose_preset, load_bvh, parse_bvh, skeleton_span,
                   unit_scale_of)
-from .bvh_presets import JointMapError, map_coverage, resolve_joint_map
+from .bvh_presets import map_coverage, resolve_joint_map
 
 __all__ = ["inspect_file", "walking_speed", "main"]
 
