@@ -127,3 +127,19 @@ def test_window_sweep_multirun(tmp_path):
     table = (sweep / "summary.md").read_text()
     assert "data.window" in table and len(table.strip().splitlines()) == 5
     assert "run failed" in proc.stdout + proc.stderr or "error" in (proc.stdout + proc.stderr).lower()
+
+
+def test_mix_training_reports_metrics_per_source(cfg_factory, tmp_path):
+    from glamr.train import train
+
+    sources = ("data.sources=[{name: walk, source: synthetic, weight: 1.0, num_sequences: 6, num_frames: 90}, "
+               "{name: other, source: synthetic, weight: 1.0, num_sequences: 6, num_frames: 90, seed: 5}]")
+    extra = [o for o in DATA if not o.startswith(("data.num_sequences", "data.num_frames"))]
+    cfg = cfg_factory("train", ["model=infiller", "data=mix", "data.window=20", *TINY["infiller"], *extra,
+                                sources, "trainer.max_epochs=1"])
+    metrics = train(cfg)
+    per = {k for k in metrics if k.startswith(("test/walk/", "test/other/"))}
+    assert {"test/walk/slerp_pa_mpjpe", "test/other/slerp_pa_mpjpe"} <= per
+    assert metrics["test/walk/slerp_pa_mpjpe"] != metrics["test/other/slerp_pa_mpjpe"]
+    summary = json.loads(next(tmp_path.rglob("metrics.json")).read_text())
+    assert "test/walk/slerp_pa_mpjpe" in summary["metrics"]

@@ -117,6 +117,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 L.seed_everything(cfg.seed, workers=True, verbose=False)
                 trainer.test(model=model, datamodule=datamodule, ckpt_path=scored, weights_only=True)
                 metrics.update(_floats(trainer.callback_metrics))
+                metrics.update(_per_source_metrics(trainer, model, datamodule, scored))
         # a train=false run trains nothing: the best path Lightning restored from the scored file is not its own
         best = _best_checkpoint(trainer) if cfg.train else None
         if trainer.is_global_zero:  # under DDP (strategy=ddp, Slurm) every rank runs this: one writes
@@ -139,6 +140,16 @@ def train(cfg: DictConfig) -> dict[str, float]:
 # model settings that may differ from the checkpoint's: when resuming, the evaluation-only ones
 # (glamr.utils.checkpoint.FREE_KEYS); when scoring, these and the optimizer, which a test never uses
 _SCORING_FREE_EXTRA = ("optimizer",)
+
+
+def _per_source_metrics(trainer: Any, model: Any, datamodule: Any, scored: str | None) -> dict[str, float]:
+    """``test/<member>/<metric>`` for each member of a ``data=mix`` (none for one source or a narrowed test)."""
+    from .data.mix import MixDataModule, test_per_source
+
+    if not isinstance(datamodule, MixDataModule) or datamodule.test_source is not None:
+        return {}
+    per = test_per_source(trainer, model, datamodule, ckpt_path=scored, weights_only=True)
+    return {k.replace("test/", f"test/{name}/", 1): v for name, row in per.items() for k, v in row.items()}
 
 
 def _overrides() -> list[str]:

@@ -113,6 +113,8 @@ class MixDataModule(MotionDataModule):
     """:class:`MotionDataModule` over ``data=mix``; ``test_source`` (a member name or None) narrows the test split."""
 
     def __init__(self, *args: Any, test_source: str | None = None, **kwargs: Any) -> None:
+        # plain containers only: the checkpoint keeps these as hyper-parameters and is read with weights_only
+        kwargs = {k: _plain(v) for k, v in kwargs.items()}
         super().__init__(*args, **kwargs)
         self.test_source = test_source
         self.members = list(mix_members(self.source_cfg))
