@@ -4,6 +4,7 @@ Every function is batched over leading dimensions and documents its shapes; conv
 each submodule's docstring (column vectors, quaternions xyzw, world z up, OpenCV camera).
 """
 from .camera import DEFAULT_FOV_DEG, focal_from_fov, intrinsics_from_image_size, project
+from .ground import align_ground, foot_height_stats
 from .rotation import (
     aa_to_matrix,
     aa_to_quat,

@@ -192,6 +192,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     from ..body import build_body_model
     from ..eval.results import load_result, save_result
     from ..geometry import intrinsics_from_image_size
+    from ..geometry.ground import align_scene_ground
     from ..optim.pipeline import MethodSpec, fit_settings, optimize_scene
     from ..scenes.record import load_scene, save_scene
     from . import export
@@ -269,7 +270,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
         result_path = out / "result.npz"
         optim_cfg = _plain(cfg.optim)
         sig_opt = _sig(sig_pose, optim_cfg, _plain(cfg.methods.glamr), _file_sig(Path(str(cfg.infiller_ckpt))),
-                       _file_sig(Path(str(cfg.traj_pred_ckpt))), int(cfg.seed), int(cfg.min_visible_frames))
+                       _file_sig(Path(str(cfg.traj_pred_ckpt))), int(cfg.seed), int(cfg.min_visible_frames),
+                       "ground z=0")
         t0 = time.perf_counter()
         if stages.current("optimize", sig_opt, result_path):
             result = load_result(result_path, scene)
@@ -287,6 +289,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
                 raise UserError(f"{video}: nobody is visible in {cfg.min_visible_frames} frames or more")
             result.meta["config"] = {"optim": optim_cfg, "method": _plain(cfg.methods.glamr)}
             result.meta["losses"] = oinfo.get("losses", {})
+            # the floor under the feet at z = 0 (people and cameras moved together: reprojection unchanged)
+            result.meta["ground"] = align_scene_ground(result, scene, float(cfg.camera_motion.foot_height))
             for note in oinfo["stopped"].values():
                 log.warning("%s: %s", video.name, note)
             save_result(result_path, result)
@@ -326,7 +330,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     timings["total"] = time.perf_counter() - t_start
     summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "capture_fps": fps,
                "image_size": list(info.image_size), "people": len(scene.persons), "out_dir": str(out), "files": files,
-               "reprojection_px": reproj, "world": world, "seconds": {k: round(v, 2) for k, v in timings.items()},
+               "reprojection_px": reproj, "world": world, "ground": result.meta.get("ground"),
+               "seconds": {k: round(v, 2) for k, v in timings.items()},
                "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)}}
     write_json_atomic(out / "summary.json", summary)
     _print_summary(summary)
