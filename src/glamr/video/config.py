@@ -93,6 +93,9 @@ class VideoConfig:
     out_dir: str = "outputs/video/video"
     fov_deg: float = 60.0
     focal: Optional[float] = None
+    # true: with focal null, use the focal length estimated from the people's perspective
+    # (glamr.video.intrinsics) instead of fov_deg; it is estimated and reported in summary.json either way
+    focal_estimate: bool = False
     capture_fps: Optional[float] = None
     infiller_ckpt: str = "checkpoints/infiller.ckpt"
     traj_pred_ckpt: str = "checkpoints/traj_pred.ckpt"

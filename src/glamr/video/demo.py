@@ -197,6 +197,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     from ..scenes.record import load_scene, save_scene
     from . import export
     from .frames import iter_frames, probe_video
+    from .intrinsics import focal_for_video
     from .pose_fit import fit_scene
     from .track import TrackSet, load_tracks, save_tracks, track_video
 
@@ -220,6 +221,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     try:
         # ---- stages 1-2
         tracks_path, scene_path = out / "tracks.npz", out / "scene.npz"
+        focal_est = None  # the people's focal estimate (stage-1 landmarks; none for a scene record of your own)
         if cfg.scene:
             src = Path(str(cfg.scene)).expanduser()
             if not src.is_file():
@@ -248,6 +250,7 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             if not ts.tracks:
                 raise UserError(f"{video}: no person found in {info.num_frames} frames (HOG + MediaPipe); a person "
                                 f"must be seen whole for at least {cfg.track.min_visible_frames} frames")
+            focal_est, K = focal_for_video(ts.tracks, info.image_size, K, bool(cfg.focal_estimate), cfg.focal)
             sig_pose = _sig(sig_track, _plain(cfg.pose), _plain(cfg.body), K.tolist(), fps,
                             _plain(cfg.camera_motion))
             t0 = time.perf_counter()
@@ -331,8 +334,10 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "capture_fps": fps,
                "image_size": list(info.image_size), "people": len(scene.persons), "out_dir": str(out), "files": files,
                "reprojection_px": reproj, "world": world, "ground": result.meta.get("ground"),
+               "focal_estimate": focal_est,
                "seconds": {k: round(v, 2) for k, v in timings.items()},
-               "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)}}
+               "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)},
+               "K": np.asarray(scene.K).tolist()}
     write_json_atomic(out / "summary.json", summary)
     _print_summary(summary)
     if cfg.viser.serve:
