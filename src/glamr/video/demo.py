@@ -205,10 +205,12 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     from ..body import build_body_model
     from ..eval.results import load_result, save_result
     from ..geometry import intrinsics_from_image_size
+    from ..geometry.ground import align_scene_ground
     from ..optim.pipeline import MethodSpec, fit_settings, optimize_scene
     from ..scenes.record import load_scene, save_scene
     from . import export
     from .frames import iter_frames, probe_video
+    from .intrinsics import focal_for_video
     from .pose_fit import fit_scene
     from .track import TrackSet, load_tracks, save_tracks, track_video
 
@@ -233,6 +235,7 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     try:
         # ---- stages 1-2
         tracks_path, scene_path = out / "tracks.npz", out / "scene.npz"
+        focal_est = None  # the people's focal estimate (stage-1 landmarks; none for a scene record of your own)
         if cfg.scene:
             src = Path(str(cfg.scene)).expanduser()
             if not src.is_file():
@@ -261,6 +264,7 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
             if not ts.tracks:
                 raise UserError(f"{video}: no person found in {info.num_frames} frames (HOG + MediaPipe); a person "
                                 f"must be seen whole for at least {cfg.track.min_visible_frames} frames")
+            focal_est, K = focal_for_video(ts.tracks, info.image_size, K, bool(cfg.focal_estimate), cfg.focal)
             sig_pose = _sig(sig_track, _plain(cfg.pose), _plain(cfg.body), K.tolist(), fps,
                             _plain(cfg.camera_motion))
             t0 = time.perf_counter()
@@ -283,7 +287,8 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
         result_path = out / "result.npz"
         optim_cfg = _plain(cfg.optim)
         sig_opt = _sig(sig_pose, optim_cfg, _plain(cfg.methods.glamr), _file_sig(Path(str(cfg.infiller_ckpt))),
-                       _file_sig(Path(str(cfg.traj_pred_ckpt))), int(cfg.seed), int(cfg.min_visible_frames))
+                       _file_sig(Path(str(cfg.traj_pred_ckpt))), int(cfg.seed), int(cfg.min_visible_frames),
+                       "ground z=0")
         t0 = time.perf_counter()
         if stages.current("optimize", sig_opt, result_path):
             result = load_result(result_path, scene)
@@ -301,6 +306,8 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
                 raise UserError(f"{video}: nobody is visible in {cfg.min_visible_frames} frames or more")
             result.meta["config"] = {"optim": optim_cfg, "method": _plain(cfg.methods.glamr)}
             result.meta["losses"] = oinfo.get("losses", {})
+            # the floor under the feet at z = 0 (people and cameras moved together: reprojection unchanged)
+            result.meta["ground"] = align_scene_ground(result, scene, float(cfg.camera_motion.foot_height))
             for note in oinfo["stopped"].values():
                 log.warning("%s: %s", video.name, note)
             save_result(result_path, result)
@@ -342,8 +349,11 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     timings["total"] = time.perf_counter() - t_start
     summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "capture_fps": fps,
                "image_size": list(info.image_size), "people": len(scene.persons), "out_dir": str(out), "files": files,
-               "reprojection_px": reproj, "world": world, "seconds": {k: round(v, 2) for k, v in timings.items()},
-               "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)}}
+               "reprojection_px": reproj, "world": world, "ground": result.meta.get("ground"),
+               "focal_estimate": focal_est,
+               "seconds": {k: round(v, 2) for k, v in timings.items()},
+               "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)},
+               "K": np.asarray(scene.K).tolist()}
     write_json_atomic(out / "summary.json", summary)
     _print_summary(summary)
     if cfg.viser.serve:
