@@ -50,7 +50,8 @@ def test_evaluate_perfect_and_offsets(setup):
     off = rep["methods"]["offset"]["summary"]
     # a height offset: the global protocol sees 50 mm, root-centred and aligned metrics see nothing
     assert off["G-MPJPE"] == pytest.approx(50.0, abs=0.05)
-    for k in ("MPJPE", "PA-MPJPE", "WA-MPJPE100", "W-MPJPE100", "RTE", "Rel. trans.", "Best-of-N PA-MPJPE (occ)"):
+    for k in ("MPJPE", "PA-MPJPE", "WA-MPJPE100", "W-MPJPE100", "RTE", "Rel. trans.", "Best-of-N PA-MPJPE (occ)",
+              "Accel (GLAMR)", "Accel (WHAM)"):
         assert abs(off[k]) < 0.05, (k, off[k])
     for k in ("Jitter", "Foot sliding"):  # a rigid offset does not change them
         assert off[k] == pytest.approx(perfect[k], rel=1e-3)
@@ -60,6 +61,12 @@ def test_evaluate_perfect_and_offsets(setup):
             assert head[k] == pytest.approx(100.0 / 24, abs=1e-2), k
     assert head["Cam ATE"] == pytest.approx(0.0, abs=1e-4)
     assert set(rep["methods"]["perfect"]["sequences"]) == {s.name for s in scenes}
+    # every block is headed by its protocols; nothing was left out
+    for line in ("## Acceleration (GLAMR's and WHAM's protocols)", "**Accel (GLAMR)** (mm/frame²) — GLAMR (ACCEL)",
+                 "**Accel (WHAM)** (m/s²) — WHAM", "| Jitter (10 m/s³) |", "**RTE** (%) — WHAM / GVHMR (RTE)",
+                 "- perfect: 0 sequences without a result file; 0 people left out by the method"):
+        assert line in md, line
+    assert rep["methods"]["perfect"]["left_out"] == [] and not any(rep["methods"]["perfect"]["skipped"].values())
 
 
 def test_result_validation_and_missing_results(setup):
@@ -109,3 +116,102 @@ def test_relative_translation_split_by_visibility(setup):
     assert _value(m["Rel. trans."]) == pytest.approx(half / len(a.frames), abs=1e-3)
     assert _value(m["Rel. trans. (occ)"]) == pytest.approx(1.0, abs=1e-4)  # b's 1 m offset, only where unseen
     assert both > 0
+
+
+# ------------------------------------------------------------------ hand-made scenes: holes, left-out people
+def _person(frames, gt_joints):
+    from glamr.scenes.record import PersonTrack
+
+    T = len(frames)
+    z = np.zeros
+    return PersonTrack(frames=np.asarray(frames), bbox=z((T, 4)), vis=np.ones(T, bool), est_body_pose=z((T, 23, 3)),
+                       est_root_orient=z((T, 3)), est_trans=z((T, 3)), est_betas=z(10), kp2d=z((T, 24, 3)),
+                       gt_body_pose=z((T, 23, 3)), gt_root_orient=z((T, 3)), gt_trans=gt_joints[:, 0].copy(),
+                       gt_betas=z(10), gt_joints=gt_joints.astype(np.float32))
+
+
+def _scene(F, persons):
+    from glamr.scenes.record import SceneRecord
+
+    return SceneRecord(name="holes", fps=30.0, image_size=np.array([1280, 720]), K=np.eye(3), num_frames=F,
+                       persons=persons, gt_T_w2c=np.tile(np.eye(4), (F, 1, 1))).validate()
+
+
+def _body(T, seed=0):
+    """A still body (the same joints on every frame) with the hips at +-0.1 m in x about the origin."""
+    j = np.random.default_rng(seed).normal(size=(24, 3)) * 0.3
+    j[1], j[2] = (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0)
+    return np.repeat(j[None], T, axis=0)
+
+
+def _run(scene, joints, groups=("camera", "wham")):
+    from glamr.eval.report import _value, evaluate_sequence, metric_set
+
+    res = result_from_scene(scene)
+    res.joints[:] = np.nan
+    for i, j in enumerate(joints):
+        if j is not None:
+            res.joints[i, scene.persons[i].frames] = j
+    m = metric_set(list(groups), None, 30.0, None)
+    unscored = evaluate_sequence(scene, res, m, None)
+    return {k: _value(v) for k, v in m.items()}, {k: int(v.skipped) for k, v in m.items()}, unscored
+
+
+def test_a_track_with_a_hole_is_its_existing_frames_concatenated():
+    frames = [0, 1, 2, 3, 4, 9, 10, 11, 12, 13]  # frames 5..8 missing: 10 existing frames
+    gt = _body(10)
+    sc = _scene(14, [_person(frames, gt)])
+    # the whole body 0.1 m off in x after the hole
+    shift = gt.copy()
+    shift[5:, :, 0] += 0.1
+    v, skipped, unscored = _run(sc, [shift])
+    # W-MPJPE100: one chunk of the 10 frames, aligned on frames 0, 1 (exact): 0 x 5, 100 mm x 5 -> 50 mm
+    # (restarting after the hole it would be 0)
+    assert v["W-MPJPE100"] == pytest.approx(50.0, abs=1e-3)
+    # jitter: a 0.1 m step at concatenated frame 5 gives third differences 0.1, 0.2, 0.1 m on every joint among
+    # the 7 entries: 0.4 m x 30³ / 10 / 7 (10 m/s³)
+    assert v["Jitter"] == pytest.approx(0.4 * 2700 / 7, rel=1e-5)
+    # the GT does not move: its path length is 0, so RTE has no finite frame, and says so
+    assert v["RTE"] is None and skipped["RTE"] == 10
+    assert unscored == {"left_out": [], "no_gt": [], "no_gt_camera": []}
+    # the head (joint 15) 24 mm off after the hole: second differences of 24 mm at concatenated entries 3 and 4
+    # on one joint of 24 -> 1 mm/frame² at 2 of the 8 entries
+    head = gt.copy()
+    head[5:, 15, 0] += 0.024
+    v, _, _ = _run(sc, [head])
+    assert v["Accel (GLAMR)"] == pytest.approx(2 / 8, rel=1e-5)
+    # WHAM (camera = world here): 0.9 m/s² at 2 of the 6 entries kept after dropping the first and the last
+    assert v["Accel (WHAM)"] == pytest.approx(1.8 / 6, rel=1e-5)
+
+
+def test_wa_mpjpe_chunks_run_across_a_hole():
+    from glamr.eval import metrics as M
+
+    frames = list(range(60)) + list(range(70, 160))  # 150 existing frames, a hole at 60..69
+    gt = _body(150, seed=1)
+    sc = _scene(160, [_person(frames, gt)])
+    # 0.3 m off on the first 100 existing frames: the first chunk is exactly that set, so WA (and W) remove it
+    pred = gt.copy()
+    pred[:100, :, 0] += 0.3
+    v, _, _ = _run(sc, [pred], groups=("wham",))
+    assert v["WA-MPJPE100"] == pytest.approx(0.0, abs=1e-3) and v["W-MPJPE100"] == pytest.approx(0.0, abs=1e-3)
+    # restarting the chunks after the hole (frames 60.. of the track) mixes offset and exact frames
+    import torch
+
+    p, g = torch.as_tensor(pred[60:], dtype=torch.float64), torch.as_tensor(gt[60:], dtype=torch.float64)
+    assert float(M.wa_mpjpe(p, g).mean()) > 10.0
+
+
+def test_people_left_out_are_counted_in_the_report(tmp_path):
+    from glamr.eval.report import write_report
+
+    gt = _body(10)
+    sc = _scene(10, [_person(list(range(10)), gt), _person(list(range(10)), gt + 2.0)])
+    v, _, unscored = _run(sc, [gt, None], groups=("camera",))
+    assert unscored["left_out"] == ["holes/person 1"] and v["MPJPE"] == pytest.approx(0.0, abs=1e-6)
+    rep = {"results": "r", "joints": "all", "metrics": ["MPJPE"], "units": {"MPJPE": "mm"}, "protocols": {},
+           "methods": {"m": {"summary": {"MPJPE": 1.5}, "skipped": {"MPJPE": 3}, "sequences": {"holes": {"MPJPE": 1.5}},
+                             "sequences_skipped": {"holes": {"MPJPE": 3}}, "missing": [], "no_gt": [],
+                             "no_gt_camera": [], **unscored}}}
+    md = write_report(rep, tmp_path)[0].read_text()
+    assert "1 people left out by the method (holes/person 1)" in md and "| MPJPE (mm) | 1.5 (3 skipped) |" in md

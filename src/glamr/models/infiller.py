@@ -190,7 +190,7 @@ class InfillerModule(CVAEModule):
             "hold": seq_err(aa_to_rot6d(hold_infill(aa, vis_real)).flatten(-2)),
         }
         for k, e in errs.items():
-            metrics[k].update(e * 1000.0, n_occ)
+            metrics[k].update(e, n_occ)  # pa_mpjpe is in mm
             self.log(f"{stage}/{k}_pa_mpjpe", metrics[k], on_step=False, on_epoch=True, batch_size=B)
 
     def on_test_epoch_end(self) -> None:

@@ -1,27 +1,19 @@
-"""Small metric functions of the model issues (PA-MPJPE, root-trajectory errors) and a weighted mean.
+"""What training / validation log: PA-MPJPE (the one of :mod:`glamr.eval.metrics`, mm), root-trajectory
+errors and a weighted mean.
 
-``glamr.eval`` holds the project's full evaluation metrics; these are what training/validation log.
-Positions are metres in, millimetres out where the name says ``_mm``.
+Positions are metres in; PA-MPJPE comes out in millimetres, root errors in metres / degrees.
 """
 from __future__ import annotations
 
 import math
 
-import roma
 import torch
 from torchmetrics import Metric
 
+from ..eval.metrics import pa_mpjpe
 from ..geometry import heading_angle, wrap_angle
 
 __all__ = ["pa_mpjpe", "root_errors", "WeightedMean"]
-
-
-def pa_mpjpe(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
-    """Per-frame PA-MPJPE (m) of joints ``(..., J, 3)`` after a similarity Procrustes fit -> ``(...)``."""
-    pred, gt = pred.double(), gt.double()
-    R, t, s = roma.rigid_points_registration(pred, gt, compute_scaling=True)
-    aligned = s[..., None, None] * (pred @ R.transpose(-1, -2)) + t[..., None, :]
-    return (aligned - gt).norm(dim=-1).mean(-1).float()
 
 
 def root_errors(pred_trans: torch.Tensor, pred_R: torch.Tensor, gt_trans: torch.Tensor, gt_R: torch.Tensor,
