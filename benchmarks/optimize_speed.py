@@ -64,7 +64,8 @@ def main() -> None:
         torch.set_num_threads(args.threads)
 
     from glamr.body import build_body_model
-    from glamr.optim.pipeline import MethodSpec, fit_settings, optimize_scene
+    from glamr.config.optim import optim_config
+    from glamr.optim.pipeline import Networks, optimize_from_config
     from glamr.scenes.datasets import load_dataset
 
     inf, traj, kind = networks(args)
@@ -75,11 +76,9 @@ def main() -> None:
                            f"dataset.seconds=[{args.seconds},{args.seconds}]", f"dataset.people=[{P},{P}]"])
             scene = load_dataset(cfg.dataset, cfg.body, None)[0]
             body = build_body_model(cfg.body)
-            stages, fit_kwargs, scene_kwargs = fit_settings(cfg.optim)
-            iters = sum(s.iters for s in stages)
+            iters = sum(s.iters for s in optim_config(cfg.optim).stages.values())
             t0 = time.perf_counter()
-            res, info = optimize_scene(scene, body, MethodSpec("glamr"), stages, inf, traj, fit_kwargs,
-                                       progress=False, **scene_kwargs)
+            res, info = optimize_from_config(scene, Networks(body, inf, traj), cfg, "glamr", progress=False)
             total = time.perf_counter() - t0
             nets = info["seconds"]["networks"]
             fit = total - nets

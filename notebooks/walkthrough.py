@@ -183,17 +183,14 @@ if occ.any():
 
 # %%
 from glamr.eval.results import save_result
-from glamr.optim.pipeline import fit_settings, method_table, optimize_scene
+from glamr.optim.pipeline import Networks, optimize_from_config
 
-methods = method_table(ocfg.methods)
 run = ["glamr", "no_opt", "cam_only"]
-stages, fit_kwargs, scene_kwargs = fit_settings(ocfg.optim)
+networks = Networks(body=body, infiller=infiller, traj_pred=traj_pred)
 results_dir = OUT / "results"
 results, infos = {}, {}
 for name in run:
-    res, info = optimize_scene(scene, body, methods[name], stages, infiller, traj_pred, fit_kwargs,
-                               min_visible=int(ocfg.min_visible_frames), seed=SEED, progress=False,
-                               **scene_kwargs)
+    res, info = optimize_from_config(scene, networks, ocfg, name, progress=False)
     save_result(results_dir / name / f"{scene.name}.npz", res)
     results[name], infos[name] = res, info
     print(f"{name:9s} {info['seconds']['total']:6.1f} s")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from glamr.data.occlusion import (
-    Compose, DropFrames, LongGaps, make_mask, oscillating_window, sample_rng, view_window_mask, window_occlusion,
+    Compose, DropFrames, LongGaps, make_mask, sample_rng, window_occlusion,
 )
 
 
@@ -69,14 +69,17 @@ def test_compose_and_view_window():
     t = Compose([DropFrames(5, 5, 0), DropFrames(5, 5, 0)])
     m = t(np.ones(40, bool), sample_rng(0, 1))
     assert 5 <= (~m).sum() <= 10
+    # the view-window rule lives in glamr.scenes.visibility (one copy)
+    from glamr.scenes.visibility import box_inside_fraction, oscillating_window, points_in_box
+
     T = 300
     centers = np.tile([500.0, 400.0], (T, 1))
-    win = oscillating_window(centers, fps=30, size=(300, 600), period=4.8, magnitude=200)
+    win = oscillating_window(centers, fps=30, width=300, height=600, period=4.8, magnitude=200)
     boxes = np.tile([450.0, 200.0, 550.0, 600.0], (T, 1))  # a 100 px wide person at the centre
-    vis = view_window_mask(win, boxes=boxes)
+    vis = box_inside_fraction(boxes, win) >= 0.8
     assert vis[0] and not vis.all() and vis.any()
     # occluded exactly when less than 80% of the box is inside the window
     off = np.abs(win[:, 0] + 150 - 500)
     assert (vis == (off <= 150 - 50 + 0.2 * 100 + 1e-9)).all()
     j2d = np.repeat(centers[:, None], 17, 1)
-    assert (view_window_mask(win, joints2d=j2d) == (off <= 150)).all()  # all joints at the centre
+    assert ((points_in_box(j2d, win).sum(-1) >= 15) == (off < 150)).all()  # all joints at the centre

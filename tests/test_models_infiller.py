@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from glamr.geometry import aa_to_rot6d
-from glamr.models.baselines import hold_infill, nearest_visible, slerp_infill
+from glamr.geometry import nearest_visible
+from glamr.models.baselines import hold_infill, slerp_infill
 from glamr.models.infiller import InfillerModule, infill, window_split
 
 torch.set_num_threads(1)

@@ -11,7 +11,6 @@ from glamr.geometry import aa_to_matrix, ego_to_global, global_to_ego, heading_a
 from glamr.models.baselines import standing_still, walk_straight
 from glamr.models.infiller import InfillerModule
 from glamr.models.metrics import root_errors
-from glamr.models.pipeline import infill_and_predict
 from glamr.models.traj_pred import TrajPredModule, canonicalize, jitter_pose, predict_trajectory, psi_to_global
 
 torch.set_num_threads(1)
@@ -103,24 +102,20 @@ def test_trajectory_baselines_and_errors():
     assert abs(float(still["final_pos"]) - 1.0) < 1e-5 and abs(float(still["pos"]) - 0.5) < 1e-5
 
 
-def test_infill_and_predict(model):
-    inf = InfillerModule(body={"name": "skeleton"}, window=20,
-                         net=dict(d_model=16, nhead=2, num_layers=1, ff_dim=32, mlp_hidden=[32, 16], latent_dim=8)).eval()
-    pose = torch.randn(50, 23, 3) * 0.3
-    vis = torch.ones(50, dtype=torch.bool)
-    vis[12:33] = False
-    out = infill_and_predict(inf, model, pose, vis, num_samples=2, seed=0)
-    assert out["body_pose"].shape == (2, 50, 23, 3) and out["psi"].shape == (2, 50, 10)
-    assert out["trans"].shape == (2, 50, 3) and out["root_orient"].shape == (2, 50, 3)
-    assert torch.equal(out["body_pose"][:, vis], pose[vis].expand(2, -1, -1, -1))
-    det = infill_and_predict(inf, model, pose, vis, mean=True)
-    assert det["psi"].shape == (1, 50, 10)
+def test_prediction_at_another_frame_rate_keeps_the_frame_count(model):
+    pose = torch.randn(45, 23, 3) * 0.3
+    at15 = predict_trajectory(model, pose, mean=True, fps=15.0)
+    assert at15["psi"].shape == (1, 45, 10) and at15["trans"].shape == (1, 45, 3)
+    assert torch.equal(predict_trajectory(model, pose, mean=True, fps=30.0)["psi"],
+                       predict_trajectory(model, pose, mean=True)["psi"])
+    with pytest.raises(ValueError, match="fps=15"):
+        predict_trajectory(model, pose, num_samples=2, fps=15.0)
 
 
 def test_pose_noise_augmentation_only_in_training():
     """``pose_noise_deg``: training batches see jittered joints, evaluation the batch's own."""
     torch.manual_seed(0)
-    m = TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, pose_noise_deg=5.0)
+    m = TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, pose_noise_deg=5.0, arm_aug_prob=0.0)
     trans, R = _traj()
     B, T = trans.shape[:2]
     pose = torch.randn(B, T, 23, 3) * 0.2
@@ -136,7 +131,7 @@ def test_pose_noise_augmentation_only_in_training():
     d = (noisy - clean).norm(dim=-1)
     assert 1e-4 < float(d.mean()) < 0.05  # a few degrees at the joints: millimetres to centimetres
     assert torch.allclose(m.body(jitter_pose(pose, 0.0)).joints, clean, atol=1e-5)  # zero noise: the clean joints
-    arms = TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, arm_aug_prob=1.0)
+    arms = TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, arm_aug_prob=1.0, pose_noise_deg=0.0)
     arms.eval()
     assert torch.equal(arms.batch_cond(batch)[0]["joints"], clean)
     arms.train()

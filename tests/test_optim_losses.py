@@ -27,16 +27,16 @@ def test_reprojection_zero_when_exact_and_known_offset():
     uv = G.project(joints, K)
     kp = torch.cat([uv, torch.ones(1, 2, 24, 1, dtype=torch.float64)], dim=-1)
     vis = torch.ones(1, 2, dtype=torch.bool)
-    assert float(reprojection_loss(joints, T_w2c, K, kp, vis)) == pytest.approx(0.0, abs=1e-9)
+    assert float(reprojection_loss(joints, T_w2c, K, kp, vis, 100.0)) == pytest.approx(0.0, abs=1e-9)
     kp_off = kp.clone()
     kp_off[..., 0] += 3.0  # 3 px: GM(9) with sigma 100
     expect = float(geman_mcclure(torch.tensor(9.0, dtype=torch.float64), 100.0))
-    assert float(reprojection_loss(joints, T_w2c, K, kp_off, vis)) == pytest.approx(expect, rel=1e-9)
+    assert float(reprojection_loss(joints, T_w2c, K, kp_off, vis, 100.0)) == pytest.approx(expect, rel=1e-9)
     # invisible frames, zero confidence and NaN keypoints do not count
     kp_off[0, 1, :, 0] = float("nan")
     kp_off[0, 1, :, 2] = 0.0
-    assert float(reprojection_loss(joints, T_w2c, K, kp_off, vis)) == pytest.approx(expect, rel=1e-9)
-    assert float(reprojection_loss(joints, T_w2c, K, kp_off, torch.zeros_like(vis))) == 0.0
+    assert float(reprojection_loss(joints, T_w2c, K, kp_off, vis, 100.0)) == pytest.approx(expect, rel=1e-9)
+    assert float(reprojection_loss(joints, T_w2c, K, kp_off, torch.zeros_like(vis), 100.0)) == 0.0
 
 
 def test_camera_frame_loss_translation_and_rotation():
@@ -44,16 +44,14 @@ def test_camera_frame_loss_translation_and_rotation():
     R = torch.eye(3, dtype=torch.float64).expand(1, 1, 3, 3)
     T = torch.eye(4, dtype=torch.float64).expand(1, 4, 4)
     vis = torch.ones(1, 1, dtype=torch.bool)
-    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis, R, vis)) == 0.0
-    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis + torch.tensor([0.0, 0.3, 0.4]), R, vis)) == pytest.approx(0.25)
+    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis, R, vis, 1.0, 1.0)) == 0.0
+    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis + torch.tensor([0.0, 0.3, 0.4]), R, vis, 1.0, 1.0)) == pytest.approx(0.25)
     Rz = G.rot_z(torch.tensor(math.pi / 2, dtype=torch.float64)).expand(1, 1, 3, 3)
     # 6D of identity vs rot_z(90): columns (1,0,0),(0,1,0) vs (0,1,0),(-1,0,0): squared diff 4
-    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis, Rz, vis)) == pytest.approx(4.0)
-    # depth weight scales the optical-axis part; relative divides by the estimated depth (3.6 m here)
+    assert float(camera_frame_loss(w_pelvis, R, T, w_pelvis, Rz, vis, 1.0, 1.0)) == pytest.approx(4.0)
+    # the depth weight scales the optical-axis part
     est = w_pelvis + torch.tensor([0.3, 0.0, 0.6], dtype=torch.float64)
-    assert float(camera_frame_loss(w_pelvis, R, T, est, R, vis, depth_weight=0.5)) == pytest.approx(0.09 + 0.18)
-    rel = float(camera_frame_loss(w_pelvis, R, T, est, R, vis, relative=True))
-    assert rel == pytest.approx((0.09 + 0.36) / (3.6 ** 2))
+    assert float(camera_frame_loss(w_pelvis, R, T, est, R, vis, rot_weight=1.0, depth_weight=0.5)) == pytest.approx(0.09 + 0.18)
 
 
 def test_trajectory_regularizer_weights_and_circle():
@@ -67,11 +65,11 @@ def test_trajectory_regularizer_weights_and_circle():
     assert float(trajectory_regularizer(psi, psi_hat, exists)) == pytest.approx(51.5)
 
 
-def test_camera_smoothness_orders():
+def test_camera_smoothness_is_first_order():
     pos = torch.stack([torch.tensor([t * 0.1, 0.0, 0.0]) for t in range(5)]).double()
     T = G.make_transform(torch.eye(3, dtype=torch.float64).expand(5, 3, 3), pos)
-    assert float(camera_smoothness(T, order=1)) == pytest.approx(0.01)
-    assert float(camera_smoothness(T, order=2)) == pytest.approx(0.0, abs=1e-15)
+    assert float(camera_smoothness(T)) == pytest.approx(0.01)
+    assert float(camera_smoothness(T[:1])) == 0.0
 
 
 def test_penetration_only_between_overlapping_people():
@@ -99,7 +97,7 @@ def test_eq1_recovers_camera_from_consistent_people():
     vis = torch.ones(2, F, dtype=torch.bool)
     vis[1, 2] = False
     vis[:, 4] = False  # nobody visible: copies frame 3
-    C = init_cameras(implied_cameras(P_global, P_cam), vis)
+    C = init_cameras(implied_cameras(P_global, P_cam), vis, "copy")
     assert torch.allclose(C[[0, 1, 2, 3, 5]], C_true[[0, 1, 2, 3, 5]], atol=1e-9)
     assert torch.allclose(C[4], C_true[3], atol=1e-9)
     assert torch.allclose(pose_matrix(P_cam[..., :3, :3], P_cam[..., :3, 3]), P_cam)

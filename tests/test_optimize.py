@@ -6,11 +6,11 @@ import sys
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from conftest import REPO, compose
 from glamr.eval.results import load_result
-from glamr.optim import FitInputs, GlobalFitter, Stage
+from glamr.config.optim import MethodConfig, OptimConfig, StageConfig, optim_config
+from glamr.optim import FitInputs, GlobalFitter, stage_variables
 from glamr.scenes.record import load_scene_dir
 
 def optimize_cfg(tmp_path, ckpts, extra=(), synthetic=True):
@@ -65,13 +65,11 @@ def test_bad_stage_weight_names_the_key(tmp_path, tiny_ckpts):
     from hydra.errors import HydraException
 
     with pytest.raises(HydraException, match="l3d"):
-        optimize_cfg(tmp_path, tiny_ckpts, ["optim.stages.0.weights.l3d=1"])
-    with pytest.raises(ValueError, match="l3d"):
-        Stage.from_config({"name": "s", "weights": {"l3d": 1.0}})
-    with pytest.raises(ValueError, match="cameras"):
-        Stage.from_config({"name": "s", "vars": ["cameras"]})
-    with pytest.raises(ValueError, match="solo_vars.*trajectory"):
-        Stage.from_config({"name": "s", "solo_vars": ["trajectory"]})
+        optimize_cfg(tmp_path, tiny_ckpts, ["optim.stages.main.weights.l3d=1"])
+    with pytest.raises(ValueError, match=r"optim.stages.main.vars: unknown \['cameras'\]"):
+        optim_config(compose("optimize", ["optim.stages.main.vars=[cameras]"]).optim)
+    with pytest.raises(ValueError, match="optim.stages.warmup.solo_vars.*trajectory"):
+        optim_config(compose("optimize", ["optim.stages.warmup.solo_vars=[trajectory]"]).optim)
 
 
 def robustness_scene(tmp_path, tiny_ckpts):
@@ -95,23 +93,22 @@ def robustness_scene(tmp_path, tiny_ckpts):
 
 def test_degenerate_tracks_are_reported_and_results_stay_finite(tmp_path, tiny_ckpts):
     from glamr.body import build_body_model
-    from glamr.optim.fitter import Stage as St
-    from glamr.optim.pipeline import MethodSpec, optimize_scene
+    from glamr.optim.pipeline import Networks, optimize_scene
     from glamr.optimize import load_network
 
     cfg, sc = robustness_scene(tmp_path, tiny_ckpts)
     inf, traj = load_network(cfg, "infiller_ckpt"), load_network(cfg, "traj_pred_ckpt")
-    stages = [St("main", iters=10)]
-    res, info = optimize_scene(sc, build_body_model(cfg.body), MethodSpec("glamr"), stages, inf, traj,
-                               min_visible=1, progress=False)
+    optim = OptimConfig(stages={"main": StageConfig(iters=10)})
+    nets = Networks(build_body_model(cfg.body), inf, traj)
+    kw = dict(name="glamr", num_samples=0, seed=0, progress=False)
+    res, info = optimize_scene(sc, nets, MethodConfig(), optim, min_visible=1, **kw)
     assert [e["person"] for e in info["excluded"]] == [1]
     f0, f2 = sc.persons[0].frames, sc.persons[2].frames
     assert np.isfinite(res.joints[0, f0]).all() and np.isfinite(res.joints[2, f2]).all()
     assert np.isnan(res.joints[1]).all()  # left out cleanly
     assert np.isfinite(res.T_w2c).all()
     # a larger minimum leaves the single-frame person out too
-    _, info2 = optimize_scene(sc, build_body_model(cfg.body), MethodSpec("glamr"), stages, inf, traj,
-                              min_visible=5, progress=False)
+    _, info2 = optimize_scene(sc, nets, MethodConfig(), optim, min_visible=5, **kw)
     assert sorted(e["person"] for e in info2["excluded"]) == [1, 2]
 
 
@@ -135,7 +132,7 @@ def tiny_inputs(P=1, F=20):
 def test_non_finite_loss_stops_the_stage_and_keeps_the_last_finite_state(monkeypatch):
     import glamr.optim.fitter as fitter_mod
 
-    f = GlobalFitter(tiny_inputs(), progress=False)
+    f = GlobalFitter(tiny_inputs(), OptimConfig(), progress=False)
     calls = {"n": 0}
     real = fitter_mod.camera_smoothness
 
@@ -145,7 +142,7 @@ def test_non_finite_loss_stops_the_stage_and_keeps_the_last_finite_state(monkeyp
         return v * float("nan") if calls["n"] == 6 else v
 
     monkeypatch.setattr(fitter_mod, "camera_smoothness", flaky)
-    res = f.run([Stage("s", lr=1e-2, iters=20)])
+    res = f.run({"s": StageConfig(lr=1e-2, iters=20)})
     assert "cam" in res.stopped["s"] and "iteration 5" in res.stopped["s"]
     assert len(res.losses["s"]["total"]) == 5
     assert torch.isfinite(res.joints).all() and torch.isfinite(res.T_w2c).all()
@@ -153,27 +150,26 @@ def test_non_finite_loss_stops_the_stage_and_keeps_the_last_finite_state(monkeyp
 
 def test_solo_vars_apply_when_no_two_people_are_seen_together():
     """The default first stage moves only the camera unless two people are visible in the same frame."""
-    st = Stage.from_config({"name": "warmup", "vars": ["traj", "camera"], "solo_vars": ["camera"],
-                            "lr": 1e-2, "iters": 30, "weights": {"l2d": 1.0, "traj": 5.0, "reg": 1.0, "cam": 200.0}})
-    assert st.variables(False) == ("camera",) and st.variables(True) == ("traj", "camera")
-    assert Stage("s").variables(False) == ("traj", "camera")
+    st = StageConfig(solo_vars=["camera"], lr=1e-2, iters=30)
+    assert stage_variables(st, False) == ("camera",) and stage_variables(st, True) == ("traj", "camera")
+    assert stage_variables(StageConfig(), False) == ("traj", "camera")
     apart = tiny_inputs(P=2, F=20)
     apart.vis[0, 10:] = False
     apart.vis[1, :10] = False  # two people, never visible in the same frame
     for x, traj_moves in ((tiny_inputs(P=1), False), (apart, False), (tiny_inputs(P=2), True)):
-        f = GlobalFitter(x, progress=False)
+        f = GlobalFitter(x, OptimConfig(), progress=False)
         cam0 = f.cam_pos.detach().clone()
-        res = f.run([st])
+        res = f.run({"warmup": st})
         assert (f.d_psi.detach().abs().max() > 0) == traj_moves
         assert not torch.allclose(f.cam_pos.detach(), cam0)
         assert res.losses["warmup"]["total"][-1] < res.losses["warmup"]["total"][0]
-    default = OmegaConf.load(REPO / "conf/optim/default.yaml")
-    assert list(default.stages[0].solo_vars) == ["camera"] and "solo_vars" not in default.stages[1]
+    default = optim_config(compose("optimize", []).optim)
+    assert default.stages["warmup"].solo_vars == ["camera"] and default.stages["main"].solo_vars is None
 
 
 def test_fitter_reduces_the_loss_and_is_vectorised_over_people():
-    f = GlobalFitter(tiny_inputs(P=2, F=30), progress=False)
-    res = f.run([Stage("s", lr=1e-2, iters=60)])
+    f = GlobalFitter(tiny_inputs(P=2, F=30), OptimConfig(), progress=False)
+    res = f.run({"s": StageConfig(lr=1e-2, iters=60)})
     curve = res.losses["s"]["total"]
     assert curve[-1] < curve[0]
     assert res.joints.shape == (2, 30, 24, 3) and res.T_w2c.shape == (30, 4, 4)
@@ -205,7 +201,7 @@ def test_optimize_on_dynamic_h36m_format(tmp_path, tiny_ckpts):
     _write_h36m(tmp_path / "h36m", T50=600, smpl=True)
     cfg = optimize_cfg(tmp_path, tiny_ckpts, ["dataset=dynamic_h36m", f"dataset.root={tmp_path}/h36m",
                                               "dataset.subjects=[S9]", "optim=h36m", "run=[glamr,cam_only]",
-                                              "optim.stages.0.iters=10", "optim.stages.1.iters=10"], synthetic=False)
+                                              "optim.stages.warmup.iters=10", "optim.stages.main.iters=10"], synthetic=False)
     summary = optimize(cfg)
     assert summary["optimized"] == 2
     for m in ("glamr", "cam_only"):
@@ -213,7 +209,7 @@ def test_optimize_on_dynamic_h36m_format(tmp_path, tiny_ckpts):
 
 
 def test_pose_smoothing_reduces_jitter_and_leaves_occluded_frames():
-    from glamr.optim.pipeline import smooth_pose
+    from glamr.geometry import smooth_rotations as smooth_pose
 
     g = torch.Generator().manual_seed(0)
     T = 90
@@ -246,11 +242,13 @@ def test_pose_smoothing_reduces_jitter_and_leaves_occluded_frames():
 
 def test_trajectory_prediction_runs_at_30_fps_whatever_the_video_rate(monkeypatch):
     """A clip at 15 fps is predicted at 30 fps and brought back: the same walk covers the same ground."""
-    import glamr.models.traj_pred as TP
+    import glamr.models.traj_infer as TI
     from glamr.geometry import aa_to_matrix, ego_to_global, global_to_ego
-    from glamr.optim.pipeline import predict_at_fps
 
-    def fake_predict(model, body_pose, betas=None, num_samples=1, *, mean=False, generator=None, seed=None):
+    real = TI.predict_trajectory
+
+    def fake_predict(model, body_pose, betas=None, num_samples=1, *, mean=False, generator=None, seed=None,
+                     fps=None):
         T = body_pose.shape[0]  # 1 m/s straight ahead while turning 0.3 rad/s, at 30 fps per frame
         t = torch.arange(T, dtype=torch.float64) / 30.0
         heading = 0.3 * t
@@ -258,10 +256,10 @@ def test_trajectory_prediction_runs_at_30_fps_whatever_the_video_rate(monkeypatc
         R = aa_to_matrix(torch.stack([torch.zeros_like(t), torch.zeros_like(t), heading], -1))
         return {"psi": global_to_ego(pos, R)[None].to(body_pose.dtype)}
 
-    monkeypatch.setattr(TP, "predict_trajectory", fake_predict)
+    monkeypatch.setattr(TI, "predict_trajectory", fake_predict)  # the 30 fps prediction inside
     pose = torch.zeros(61, 23, 3)
-    at30 = predict_at_fps(None, torch.zeros(121, 23, 3), torch.zeros(4), 30.0)
-    at15 = predict_at_fps(None, pose, torch.zeros(4), 15.0)
+    at30 = fake_predict(None, torch.zeros(121, 23, 3))["psi"][0]
+    at15 = real(None, pose, torch.zeros(4), mean=True, fps=15.0)["psi"][0]
     assert at15.shape == (61, 10)
     p30, _ = ego_to_global(at30.double())
     p15, _ = ego_to_global(at15.double())
@@ -271,7 +269,7 @@ def test_trajectory_prediction_runs_at_30_fps_whatever_the_video_rate(monkeypatc
 def test_observed_root_follows_the_camera_on_visible_frames_and_fades_in_gaps():
     import roma
 
-    from glamr.optim.pipeline import observed_root
+    from glamr.optim.readout import observed_root
 
     g = torch.Generator().manual_seed(3)
     T = 40
@@ -281,33 +279,32 @@ def test_observed_root_follows_the_camera_on_visible_frames_and_fades_in_gaps():
     c_R = roma.rotvec_to_rotmat(0.5 * torch.randn(T, 3, generator=g, dtype=torch.float64))
     vis = torch.ones(T, dtype=torch.bool)
     vis[20:] = False
-    out = observed_root(root_R, T_c2w, c_R, vis, fade_frames=5.0)
+    out = observed_root(root_R, T_c2w, c_R, vis, 5.0, 0.0)
     assert torch.allclose(out[:20], T_c2w[:20, :3, :3] @ c_R[:20], atol=1e-9)
     # past the last visible frame the last correction fades: exp(-d / 5) of its angle
     last = roma.rotmat_geodesic_distance(T_c2w[19, :3, :3] @ c_R[19], root_R[19])
     for d in (1, 5, 15):
         ang = roma.rotmat_geodesic_distance(out[19 + d], root_R[19 + d])
         assert torch.isclose(ang, last * math.exp(-d / 5.0), atol=1e-6)
-    assert torch.equal(observed_root(root_R, T_c2w, c_R, torch.zeros(T, dtype=torch.bool)), root_R)
+    assert torch.equal(observed_root(root_R, T_c2w, c_R, torch.zeros(T, dtype=torch.bool), 15.0, 0.0), root_R)
     # sigma smooths the correction: a constant one passes unchanged, frame-to-frame noise in it shrinks
     fix = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, 0.4], dtype=torch.float64))
     c_const = T_c2w[:, :3, :3].transpose(-1, -2) @ fix @ root_R
-    out = observed_root(root_R, T_c2w, c_const, vis, sigma=3.0)
+    out = observed_root(root_R, T_c2w, c_const, vis, 15.0, 3.0)
     assert torch.allclose(out[:20], fix @ root_R[:20], atol=1e-6)
     jitter = roma.rotvec_to_rotmat(0.05 * torch.randn(T, 3, generator=g, dtype=torch.float64))
     noisy = c_const @ jitter
-    raw = observed_root(root_R, T_c2w, noisy, vis)
-    smooth = observed_root(root_R, T_c2w, noisy, vis, sigma=3.0)
+    raw = observed_root(root_R, T_c2w, noisy, vis, 15.0, 0.0)
+    smooth = observed_root(root_R, T_c2w, noisy, vis, 15.0, 3.0)
     err = lambda R: roma.rotmat_geodesic_distance(R[:20], fix @ root_R[:20]).mean()  # noqa: E731
     assert err(smooth) < 0.6 * err(raw)
 
 
-def test_observed_root_interpolates_across_a_gap_between_two_sightings():
-    """``gaps="interpolate"``: inside a gap the correction turns geodesically from the one seen before the gap
-    to the one seen after it; after the last sighting it fades as before."""
+def test_observed_root_fades_each_side_of_a_gap_between_two_sightings():
+    """Inside a gap each half fades the correction of its own side (nearest sighting)."""
     import roma
 
-    from glamr.optim.pipeline import observed_root
+    from glamr.optim.readout import observed_root
 
     T = 30
     root_R = torch.eye(3, dtype=torch.float64).repeat(T, 1, 1)
@@ -317,30 +314,34 @@ def test_observed_root_interpolates_across_a_gap_between_two_sightings():
     vis = torch.zeros(T, dtype=torch.bool)
     vis[:10] = True
     vis[20:25] = True  # seen on 0-9 and 20-24, a gap 10-19 between, unseen after 24
-    out = observed_root(root_R, T_c2w, c_R, vis, fade_frames=5.0, gaps="interpolate")
-    angle = roma.rotmat_to_rotvec(out)[:, 2]
-    assert torch.allclose(angle[:10], torch.full((10,), 0.2, dtype=torch.float64), atol=1e-9)
-    assert torch.allclose(angle[10:20], 0.2 + 0.4 * (torch.arange(10, 20, dtype=torch.float64) - 9) / 11, atol=1e-9)
-    assert torch.isclose(angle[27], torch.tensor(0.6 * math.exp(-3 / 5.0), dtype=torch.float64), atol=1e-9)
-    faded = roma.rotmat_to_rotvec(observed_root(root_R, T_c2w, c_R, vis, fade_frames=5.0))[:, 2]
-    # fade: each half of the gap fades from its own side, with a jump in the middle (0.07 -> 0.22 rad)
+    faded = roma.rotmat_to_rotvec(observed_root(root_R, T_c2w, c_R, vis, 5.0, 0.0))[:, 2]
+    assert torch.allclose(faded[:10], torch.full((10,), 0.2, dtype=torch.float64), atol=1e-9)
     assert torch.isclose(faded[14], torch.tensor(0.2 * math.exp(-1.0), dtype=torch.float64), atol=1e-9)
     assert torch.isclose(faded[15], torch.tensor(0.6 * math.exp(-1.0), dtype=torch.float64), atol=1e-9)
-    with pytest.raises(ValueError, match="gaps"):
-        observed_root(root_R, T_c2w, c_R, vis, gaps="hold")
+    assert torch.isclose(faded[27], torch.tensor(0.6 * math.exp(-3 / 5.0), dtype=torch.float64), atol=1e-9)
 
 
 @pytest.mark.parametrize("override,key", [("optim.observed_root_fade=-3", "optim.observed_root_fade"),
                                           ("optim.root_smooth_sigma=-1", "optim.root_smooth_sigma"),
-                                          ("optim.observed_root_gaps=hold", "optim.observed_root_gaps")])
-def test_bad_smoothing_settings_are_one_line(override, key):
-    from glamr.optim.pipeline import fit_settings
-
+                                          ("optim.camera_gaps=hold", "optim.camera_gaps"),
+                                          ("optim.stages.main.iters=-1", "optim.stages.main.iters"),
+                                          ("optim.stages.warmup.iters=-5", "optim.stages.warmup.iters")])
+def test_bad_optim_settings_are_one_line(override, key):
     cfg = compose("optimize", [override])
-    with pytest.raises(ValueError, match=key):
-        fit_settings(cfg.optim)
-    stages, _, scene_kwargs = fit_settings(compose("optimize", []).optim)
-    assert scene_kwargs["root_smooth_sigma"] == 2.0 and scene_kwargs["observed_root_fade"] == 15.0 and stages
+    with pytest.raises(ValueError, match=key) as e:
+        optim_config(cfg.optim)
+    assert "\n" not in str(e.value)
+    o = optim_config(compose("optimize", []).optim)
+    assert o.root_smooth_sigma == 2.0 and o.observed_root_fade == 15.0 and list(o.stages) == ["warmup", "main"]
+
+
+def test_negative_iterations_on_the_command_line_are_one_line_exit_2(tmp_path):
+    r = subprocess.run([sys.executable, "optimize.py", "optim.stages.main.iters=-1", f"paths.log_dir={tmp_path}",
+                        f"paths.cache_dir={tmp_path}/c", "hydra.run.dir=" + str(tmp_path), "run=[cam_only]"],
+                       cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "optim.stages.main.iters=-1" in lines[0]
 
 
 def _following_camera_world(F=60, speed=0.04):
@@ -375,7 +376,7 @@ def test_measured_camera_motion_moves_a_lone_person_off_a_wrong_prediction(measu
     from glamr.geometry import invert
     from glamr.optim.camera_init import chain_cameras, implied_cameras, init_cameras, pose_matrix
     from glamr.geometry import ego_to_global
-    from glamr.optim.pipeline import fit_settings, observed_psi
+    from glamr.optim.initialise import observed_psi
 
     F = 60
     w = _following_camera_world(F)
@@ -384,7 +385,7 @@ def test_measured_camera_motion_moves_a_lone_person_off_a_wrong_prediction(measu
     psi_hat[:, 1:, 3] = 0.01  # ... and turning 34 degrees
     trans0, R0 = ego_to_global(psi_hat)
     vis = torch.ones(1, F, dtype=torch.bool)
-    T_c2w = init_cameras(implied_cameras(pose_matrix(R0, trans0), pose_matrix(w["c_R"], w["c_pelvis"])), vis)
+    T_c2w = init_cameras(implied_cameras(pose_matrix(R0, trans0), pose_matrix(w["c_R"], w["c_pelvis"])), vis, "copy")
     cam_rel = cam_rel_w = psi_init = None
     if measured:
         cam_rel = invert(w["T_c2w"][1:]) @ w["T_c2w"][:-1]
@@ -396,9 +397,9 @@ def test_measured_camera_motion_moves_a_lone_person_off_a_wrong_prediction(measu
                   kp2d=w["kp"], est_c_pelvis=w["c_pelvis"], est_c_R=w["c_R"], T_c2w_init=T_c2w,
                   cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init)
     assert x.shared_view == measured  # a measured camera ties the trajectory to the world
-    stages, kwargs, _ = fit_settings(OmegaConf.load(REPO / "conf/optim/default.yaml"))
-    assert all(st.weights["vo"] > 0 for st in stages)
-    res = GlobalFitter(x, progress=False, **kwargs).run(stages)
+    optim = optim_config(compose("optimize", []).optim)
+    assert all(st.weights.vo > 0 for st in optim.stages.values())
+    res = GlobalFitter(x, optim, progress=False).run(optim.stages)
     walked = float(res.trans[0, -1, 1] - res.trans[0, 0, 1])
     true = float(w["trans"][0, -1, 1] - w["trans"][0, 0, 1])  # 2.36 m
     rel = w["R"][0, -1].T @ res.root_R[0, -1]  # orientation error at the last frame
@@ -417,8 +418,6 @@ def test_a_misplaced_person_is_moved_as_a_whole(place_step_scale):
     down like a velocity (0.05, the old behaviour) it can only bend the trajectory towards the data."""
     import dataclasses
 
-    from glamr.optim.pipeline import fit_settings
-
     F = 60
     w = _following_camera_world(F)
     psi_hat = w["psi"].clone()
@@ -426,11 +425,11 @@ def test_a_misplaced_person_is_moved_as_a_whole(place_step_scale):
     vis = torch.ones(1, F, dtype=torch.bool)
     x = FitInputs(K=w["K"], exists=vis, vis=vis, psi_hat=psi_hat, body_joints=w["bj"], j0=torch.zeros(1, 3),
                   kp2d=w["kp"], est_c_pelvis=w["c_pelvis"], est_c_R=w["c_R"], T_c2w_init=w["T_c2w"])
-    stages, kwargs, _ = fit_settings(OmegaConf.load(REPO / "conf/optim/default.yaml"))
-    assert kwargs["place_step_scale"] == 1.0  # the default
-    stages = [dataclasses.replace(st, vars=("traj",), solo_vars=None) for st in stages]  # cameras held
-    kwargs["place_step_scale"] = place_step_scale
-    res = GlobalFitter(x, progress=False, **kwargs).run(stages)
+    optim = optim_config(compose("optimize", []).optim)
+    assert optim.place_step_scale == 1.0  # the default
+    stages = {k: dataclasses.replace(st, vars=["traj"], solo_vars=None) for k, st in optim.stages.items()}  # cameras held
+    optim = dataclasses.replace(optim, place_step_scale=place_step_scale, stages=stages)
+    res = GlobalFitter(x, optim, progress=False).run(optim.stages)
     err = (res.trans[0] - w["trans"][0]).norm(dim=-1)
     if place_step_scale == 1.0:
         assert float(err.max()) < 0.1 and float(err.mean()) < 0.03  # 8 cm at the start, 8 mm on average
@@ -444,7 +443,7 @@ def test_only_a_tracks_first_frame_steps_like_a_position():
     x = tiny_inputs(P=2, F=20)
     x.exists[0, :3] = False  # person 0 starts at frame 3
     x.exists[0, 8:11] = False  # and has a hole 8-10
-    f = GlobalFitter(x, progress=False, place_step_scale=1.0)
+    f = GlobalFitter(x, OptimConfig(place_step_scale=1.0), progress=False)
     first = f.psi_scale[..., 0] == 1.0
     assert first[0].nonzero().flatten().tolist() == [3] and first[1].nonzero().flatten().tolist() == [0]
     assert float(f.psi_scale[0, 11, 0]) == pytest.approx(0.05) and float(f.psi_scale[0, 3, 3]) == 1.0

@@ -1,9 +1,8 @@
 # @package _global_
 # Motion infiller trained in a few minutes on a 2-core CPU on the embedded synthetic motion:
 #   python train.py experiment=infiller_cpu
-# The paper-sized network (conf/model/infiller.yaml) costs ~1.9 s per batch of 64 windows on one CPU
-# core (measured), i.e. ~100 steps in 3 minutes; this file shrinks the network (same architecture) and
-# sets a schedule of ~1,000 steps. The paper's sizes and schedule: experiment=infiller_paper (GPU).
+# This file shrinks the paper-sized network (conf/model/infiller.yaml; same architecture) and sets a
+# schedule of ~1,000 steps. The paper's sizes and schedule: experiment=infiller_paper (GPU).
 defaults:
   - override /model: infiller
 model:

@@ -1,10 +1,9 @@
 # @package _global_
 # Trajectory predictor trained in a few minutes on a 2-core CPU on the embedded synthetic motion:
 #   python train.py experiment=traj_pred_cpu
-# The paper-sized network (conf/model/traj_pred.yaml: four 2-layer BiLSTM blocks of hidden 256) costs
-# ~8 s per batch of 64 100-frame sequences on one CPU core (measured); this file shrinks the hidden sizes
-# (same architecture, two BiLSTM layers per block) and, for the short schedule, raises the learning rate
-# from the paper's 1e-4 to 1e-3. Paper sizes and schedule: experiment=traj_pred_paper (GPU).
+# This file shrinks the hidden sizes of the paper-sized network (conf/model/traj_pred.yaml; same
+# architecture, two BiLSTM layers per block) and, for the short schedule, raises the learning rate from the
+# paper's 1e-4 to 1e-3. Paper sizes and schedule: experiment=traj_pred_paper (GPU).
 defaults:
   - override /model: traj_pred
 model:

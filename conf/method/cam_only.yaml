@@ -1,4 +1,4 @@
-# Camera-frame only: a static level camera, occluded frames interpolated
+# Camera-frame only: a static level camera, occluded frames interpolated, no optimization
 defaults:
   - method_schema
   - _self_

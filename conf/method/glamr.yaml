@@ -1,8 +1,5 @@
-# Full method: infiller, trajectory predictor, Eq. 1 camera, global optimization
+# Full method: infiller, trajectory predictor, Eq. 1 camera, global optimization (the schema's defaults,
+# glamr.config.optim.MethodConfig)
 defaults:
   - method_schema
   - _self_
-infill: model
-trajectory: predictor
-camera: eq1
-optimize: true

@@ -3,6 +3,3 @@ defaults:
   - method_schema
   - _self_
 infill: slerp
-trajectory: predictor
-camera: eq1
-optimize: true

@@ -2,7 +2,4 @@
 defaults:
   - method_schema
   - _self_
-infill: model
-trajectory: predictor
-camera: eq1
 optimize: false

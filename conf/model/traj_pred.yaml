@@ -30,8 +30,7 @@ pose_noise_deg: 5.0
 # training only: in this fraction of the training sequences the arms' swing is scaled down (a factor in
 # [0, 1]) and their posture turned by up to arm_aug_deg per joint (glamr.models.traj_pred.randomize_arms),
 # so that speed and turning are read from the legs and pelvis, not from the synthetic arm swing;
-# torso_aug_deg does the same to the spine, neck and head posture (0: off; measured worse on held-out
-# synthetic motion, where the upper body leads into turns)
+# torso_aug_deg does the same to the spine, neck and head posture (degrees per joint; 0: off)
 arm_aug_prob: 0.5
 arm_aug_deg: 30.0
 torso_aug_deg: 0.0

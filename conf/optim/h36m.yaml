@@ -1,16 +1,12 @@
-# Human3.6M: the paper's weights (1, 1e5, 100, 1e4, 0) — one person per video, no penetration term.
+# Human3.6M: the paper's weights (l2d, traj, reg, cam, pen) = (1, 1e5, 100, 1e4, 0): one person per video,
+# no penetration term; no measured camera motion term; the first stage moves trajectories and cameras.
 defaults:
   - default
   - _self_
 name: h36m
 stages:
-  - name: warmup
-    vars: [traj, camera]
-    lr: 1.0e-2
-    iters: 200
-    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0}
-  - name: main
-    vars: [traj, camera]
-    lr: 1.0e-3
-    iters: 500
-    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0}
+  warmup:
+    solo_vars: null
+    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0, vo: 0.0}
+  main:
+    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0, vo: 0.0}

@@ -49,7 +49,10 @@ def load_network(cfg: DictConfig, key: str) -> Any:
 def selected_methods(cfg: DictConfig) -> dict[str, Any]:
     from .optim.pipeline import method_table
 
-    table = method_table(cfg.methods)
+    try:
+        table = method_table(cfg.methods)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     unknown = [m for m in cfg.run if m not in table]
     if unknown:
         raise UserError(f"run={list(cfg.run)}: unknown method(s) {unknown}; defined: {sorted(table)}")
@@ -61,8 +64,9 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
     from tqdm.auto import tqdm
 
     from .body import build_body_model
+    from .config.optim import optim_config
     from .eval.results import save_result
-    from .optim.pipeline import fit_settings, optimize_scene
+    from .optim.pipeline import Networks, optimize_from_config
     from .scenes.datasets import load_dataset
 
     torch.manual_seed(int(cfg.seed))
@@ -72,8 +76,9 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
     infiller = load_network(cfg, "infiller_ckpt") if needs_infiller else None
     traj_pred = load_network(cfg, "traj_pred_ckpt") if needs_pred else None
     body = build_body_model(cfg.body)
+    networks = Networks(body=body, infiller=infiller, traj_pred=traj_pred)
     try:
-        stages, fit_kwargs, scene_kwargs = fit_settings(cfg.optim)
+        optim_config(cfg.optim)  # bad values: one line naming the key, before any work
     except ValueError as e:
         raise UserError(str(e)) from None
 
@@ -98,10 +103,7 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
         if out.is_file() and not cfg.overwrite:
             skipped += 1
             continue
-        result, info = optimize_scene(sc, body, spec, stages, infiller, traj_pred, fit_kwargs,
-                                      min_visible=int(cfg.min_visible_frames), num_samples=int(cfg.num_samples),
-                                      seed=int(cfg.seed), progress=bool(cfg.progress),
-                                      **scene_kwargs)
+        result, info = optimize_from_config(sc, networks, cfg, name)
         result.meta["config"] = {"optim": OmegaConf.to_container(cfg.optim, resolve=True),
                                  "method": OmegaConf.to_container(cfg.methods[name], resolve=True)}
         result.meta["losses"] = info.get("losses", {})

@@ -74,8 +74,8 @@ class TrajPredConfig:
     kl_weight: float = 1e-3
     num_samples: int = 5
     monitor: str = "val/pos_err"
-    pose_noise_deg: float = 0.0  # training only: per-frame joint-rotation noise up to this std (degrees)
-    arm_aug_prob: float = 0.0  # training only: fraction of sequences whose arms are decoupled (randomize_arms)
+    pose_noise_deg: float = 5.0  # training only: per-frame joint-rotation noise up to this std (degrees)
+    arm_aug_prob: float = 0.5  # training only: fraction of sequences whose arms are decoupled (randomize_arms)
     arm_aug_deg: float = 30.0  # ... with a fixed posture change of up to this angle per arm joint
     torso_aug_deg: float = 0.0  # ... and of up to this angle per spine, neck and head joint
     sweep_metrics: list[str] = field(default_factory=lambda: ["test/pos_err", "test/final_pos_err",

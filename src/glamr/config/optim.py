@@ -1,68 +1,136 @@
-"""Schemas of the ``optim`` group (global-optimization stages) and the ``method`` group (baselines)."""
+"""Schemas of the ``optim`` group (global-optimization stages) and the ``method`` group (baselines).
+
+These dataclasses are what :mod:`glamr.optim` takes (``optimize_scene(scene, networks, method, optim)``);
+their defaults are the defaults of ``optim=default`` and ``method=glamr``. :func:`optim_config` and
+:func:`method_config` build them once from a composed config and reject bad values with one line naming
+the key.
+"""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
-from typing import List, Optional
+from typing import Any, Dict, List, Optional
 
 from . import store
 
 
 @dataclass
 class LossWeights:
-    """(lambda_2D, lambda_traj, lambda_reg, lambda_cam, lambda_pen) and lambda_vo; 0 switches a term off.
+    """Weights of the loss terms; 0 switches a term off. The fields are the terms (``glamr.optim.fitter.TERMS``).
 
-    ``vo`` (not in the paper) ties the cameras' frame-to-frame motion to a measured one where the scene
-    record carries it (``cam_rel``, e.g. from the video's static ground); without one it does nothing."""
+    l2d: 2D reprojection; traj: camera-frame root vs the estimator's; reg: trajectory vs the predictor's
+    (w_psi inside); cam: camera smoothness; pen: body interpenetration; vo (not in the paper): the cameras'
+    frame-to-frame motion vs a measured one, where the scene record carries it (``cam_rel``), else nothing.
+    """
 
     l2d: float = 1.0
-    traj: float = 1e5
-    reg: float = 100.0
-    cam: float = 1e4
-    pen: float = 1e5
-    vo: float = 0.0
+    traj: float = 5.0
+    reg: float = 1.0
+    cam: float = 200.0
+    pen: float = 1e3
+    vo: float = 1e5
 
 
 @dataclass
 class StageConfig:
-    name: str = "main"
+    """One optimization stage (its name is its key in ``OptimConfig.stages``)."""
+
+    # the variables moved: traj (every person's egocentric trajectory offsets), camera (per-frame cameras)
     vars: List[str] = field(default_factory=lambda: ["traj", "camera"])
-    # the variables of this stage when no two people are visible in the same frame (null: ``vars``)
+    # the variables when no two people are visible in the same frame and no camera motion is measured
+    # (null: ``vars``): there every data term is unchanged by moving a trajectory and the cameras together
     solo_vars: Optional[List[str]] = None
-    lr: float = 1e-3
-    iters: int = 500
+    lr: float = 1e-3  # Adam learning rate
+    iters: int = 500  # Adam steps (0: the stage is skipped)
     weights: LossWeights = field(default_factory=LossWeights)
+
+
+def _default_stages() -> Dict[str, StageConfig]:
+    # a short first stage at a higher rate moving only the cameras where nobody is seen together, then the
+    # paper's 500 iterations at lr 1e-3
+    return {"warmup": StageConfig(solo_vars=["camera"], lr=1e-2, iters=200), "main": StageConfig()}
 
 
 @dataclass
 class OptimConfig:
     name: str = "default"
-    # w_psi for (dx, dy, z, dphi, eta)
+    # w_psi of L_reg for (dx, dy, z, dphi, eta); eta's weight applies to each of its 6 numbers
     psi_weights: List[float] = field(default_factory=lambda: [3.0, 10.0, 10000.0, 5.0, 10000.0])
-    # Adam step scale of the trajectory offsets per component, relative to the stage lr
+    # Adam step scale of the trajectory offsets (dx, dy, z, dphi, eta), relative to the stage lr: dx, dy, dphi
+    # are summed over time, so their steps are scaled down
     psi_step_scale: List[float] = field(default_factory=lambda: [0.05, 0.05, 1.0, 0.02, 1.0])
-    # the same for each track's first-frame (dx, dy, dphi): the person's placement (position, heading) in the
-    # world, which nothing sums, so it moves like a position
+    # the same for each track's first-frame (dx, dy, dphi): the person's position and heading in the world,
+    # which nothing sums, so it moves like a position
     place_step_scale: float = 1.0
     robust_sigma: float = 100.0  # pixels, Geman-McClure scale of the reprojection term
-    cam_smooth_order: int = 1  # 1: penalise camera velocity, 2: acceleration
     traj_rot_weight: float = 1.0  # rotation vs translation inside L_traj
     traj_depth_weight: float = 1.0  # the depth (optical-axis) part of L_traj's translation error
-    traj_relative: bool = False  # L_traj's translation error relative to the estimated depth
-    camera_gaps: str = "interpolate"  # starting cameras where nobody is visible: interpolate | copy
-    pose_smooth_sigma: float = 1.0  # frames; temporal smoothing of the estimated body pose (0: off)
-    root_smooth_sigma: float = 2.0  # frames; the same for the estimated camera-frame root orientation
-    observed_root_fade: Optional[float] = 15.0  # visible frames' world root from camera and R~ (None: off)
-    observed_root_sigma: float = 0.0  # frames; smoothing of that correction
-    observed_root_gaps: str = "fade"  # between two visible frames: fade | interpolate the two corrections
-    stages: List[StageConfig] = field(default_factory=list)
+    # starting cameras where nobody is visible: interpolate (the first-order smoothness minimiser) | copy the
+    # last one (the Eq. 1 rule, always used without optimization)
+    camera_gaps: str = "interpolate"
+    # frames; Gaussian smoothing of the estimated body pose over visible frames before infilling and
+    # trajectory prediction (0: off)
+    pose_smooth_sigma: float = 1.0
+    root_smooth_sigma: float = 2.0  # frames; the same for the estimated camera-frame root orientation R~
+    # after the optimization, visible frames take their world root orientation from the optimized camera and
+    # R~; the correction fades over this many frames into the gaps (null: off)
+    observed_root_fade: Optional[float] = 15.0
+    observed_root_sigma: float = 0.0  # frames; Gaussian smoothing of that correction (0: off)
+    # stages by name, run in this order; a variant config overrides only the keys it changes
+    stages: Dict[str, StageConfig] = field(default_factory=_default_stages)
 
 
 @dataclass
 class MethodConfig:
-    infill: str = "model"  # model | slerp
-    trajectory: str = "predictor"  # predictor | camera
-    camera: str = "eq1"  # eq1 | static
-    optimize: bool = True
+    infill: str = "model"  # model (the motion infiller) | slerp (between visible frames)
+    trajectory: str = "predictor"  # predictor | camera (the static-camera trajectory)
+    camera: str = "eq1"  # eq1 (Eq. 1 from the people) | static (one level camera)
+    optimize: bool = True  # run the staged global optimization
+
+
+_CHOICES = {"infill": ("model", "slerp"), "trajectory": ("predictor", "camera"), "camera": ("eq1", "static")}
+_VARS = ("traj", "camera")
+
+
+def _as_object(cfg: Any, cls: type) -> Any:
+    if isinstance(cfg, cls):
+        return dataclasses.replace(cfg)
+    from omegaconf import DictConfig, OmegaConf
+
+    node = cfg if isinstance(cfg, DictConfig) else OmegaConf.create(cfg)
+    merged = OmegaConf.merge(OmegaConf.structured(cls), node)
+    return OmegaConf.to_object(merged)
+
+
+def method_config(cfg: Any, name: str = "method") -> MethodConfig:
+    """The :class:`MethodConfig` of a ``method`` node; ``ValueError`` names a bad value (``methods.<name>.<key>``)."""
+    m = _as_object(cfg, MethodConfig)
+    for key, allowed in _CHOICES.items():
+        if getattr(m, key) not in allowed:
+            raise ValueError(f"methods.{name}.{key}={getattr(m, key)!r}: choose one of {list(allowed)}")
+    return m
+
+
+def optim_config(cfg: Any) -> OptimConfig:
+    """The :class:`OptimConfig` of an ``optim`` node; ``ValueError`` names a bad key in one line."""
+    o = _as_object(cfg, OptimConfig)
+    if len(o.psi_weights) != 5 or len(o.psi_step_scale) != 5:
+        raise ValueError("optim.psi_weights and optim.psi_step_scale: 5 numbers each, for (dx, dy, z, dphi, eta)")
+    for key in ("pose_smooth_sigma", "root_smooth_sigma", "observed_root_sigma"):
+        if getattr(o, key) < 0:
+            raise ValueError(f"optim.{key}={getattr(o, key)}: a smoothing width in frames must be >= 0 (0: off)")
+    if o.observed_root_fade is not None and o.observed_root_fade <= 0:
+        raise ValueError(f"optim.observed_root_fade={o.observed_root_fade}: must be > 0 frames, or null (off)")
+    if o.camera_gaps not in ("interpolate", "copy"):
+        raise ValueError(f"optim.camera_gaps={o.camera_gaps!r}: choose one of ['interpolate', 'copy']")
+    for name, st in o.stages.items():
+        if st.iters < 0:
+            raise ValueError(f"optim.stages.{name}.iters={st.iters}: must be >= 0 (0 skips the stage)")
+        for key, names in (("vars", st.vars), ("solo_vars", st.solo_vars or ())):
+            bad = sorted(set(names) - set(_VARS))
+            if bad:
+                raise ValueError(f"optim.stages.{name}.{key}: unknown {bad}; valid: {list(_VARS)}")
+    return o
 
 
 def register() -> None:

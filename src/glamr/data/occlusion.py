@@ -7,9 +7,8 @@ mask; :class:`Compose` chains them. The same seed gives the same mask.
 - :class:`DropFrames`: the paper's training setting, one run of ``Hocc ~ U[min_len, max_len]`` consecutive
   frames occluded (10..40 for a 50-frame window), never the first ``context`` frames (hc = 10).
 - :class:`LongGaps`: a test setting for long sequences, several gaps of 5-200 frames.
-- :func:`view_window_mask`: visibility from a moving crop (a person is occluded when under 80 % of their box
-  or under 15 joints fall inside the crop; Dynamic Human3.6M's rule), with :func:`oscillating_window` for
-  the crop that sweeps sideways around the person (period 4.8 s, 200 px).
+
+The Dynamic-Human3.6M view-window rule (visibility from a moving crop) is :mod:`glamr.scenes.visibility`.
 """
 from __future__ import annotations
 
@@ -20,7 +19,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 __all__ = ["MaskTransform", "sample_rng", "DropFrames", "LongGaps", "Compose", "make_mask", "window_occlusion",
-           "drop_frames", "long_gaps", "view_window_mask", "oscillating_window", "box_fraction_inside"]
+           "drop_frames", "long_gaps"]
 
 
 class MaskTransform(Protocol):
@@ -137,47 +136,3 @@ def window_occlusion(window: int, context: int | None = None, min_len: int | Non
     hi = round(0.8 * window) if max_len is None else int(max_len)
     hi = max(min(hi, window - context), 0)
     return DropFrames(min(lo, hi), hi, context, prob)
-
-
-# ------------------------------------------------------------------------------------------------ view window
-def box_fraction_inside(boxes: np.ndarray, windows: np.ndarray) -> np.ndarray:
-    """Fraction ``(T,)`` of each box's area inside its window; boxes and windows ``(T, 4)`` as x0, y0, x1, y1."""
-    boxes, windows = np.asarray(boxes, float), np.asarray(windows, float)
-    ix = np.clip(np.minimum(boxes[:, 2], windows[:, 2]) - np.maximum(boxes[:, 0], windows[:, 0]), 0, None)
-    iy = np.clip(np.minimum(boxes[:, 3], windows[:, 3]) - np.maximum(boxes[:, 1], windows[:, 1]), 0, None)
-    area = np.clip(boxes[:, 2] - boxes[:, 0], 0, None) * np.clip(boxes[:, 3] - boxes[:, 1], 0, None)
-    return np.where(area > 0, ix * iy / np.maximum(area, 1e-12), 0.0)
-
-
-def view_window_mask(windows: np.ndarray, boxes: np.ndarray | None = None, joints2d: np.ndarray | None = None,
-                     min_box_fraction: float = 0.8, min_joints: int = 15) -> np.ndarray:
-    """Visibility ``(T,)`` of a person seen through a moving crop ``windows (T, 4)`` (x0, y0, x1, y1, pixels).
-
-    A frame is visible when at least ``min_box_fraction`` of the person's box ``(T, 4)`` and at least
-    ``min_joints`` of the 2D joints ``(T, J, 2)`` lie inside the crop (either test is skipped when its input is
-    None); i.e. occluded when under 80 % of the box or under 15 joints fall in the window.
-    """
-    windows = np.asarray(windows, float)
-    vis = np.ones(windows.shape[0], dtype=bool)
-    if boxes is not None:
-        vis &= box_fraction_inside(boxes, windows) >= min_box_fraction
-    if joints2d is not None:
-        j = np.asarray(joints2d, float)
-        inside = ((j[..., 0] >= windows[:, None, 0]) & (j[..., 0] <= windows[:, None, 2]) &
-                  (j[..., 1] >= windows[:, None, 1]) & (j[..., 1] <= windows[:, None, 3]))
-        vis &= inside.sum(-1) >= min(min_joints, j.shape[1])
-    return vis
-
-
-def oscillating_window(centers: np.ndarray, fps: float = 30.0, size: tuple[float, float] = (300.0, 600.0),
-                       period: float = 4.8, magnitude: float = 200.0, phase: float = 0.0) -> np.ndarray:
-    """Crop windows ``(T, 4)`` of ``size`` (w, h) whose centre sweeps sideways around ``centers (T, 2)``.
-
-    Horizontal offset ``magnitude * sin(2 pi t / period + phase)`` pixels (Dynamic Human3.6M: 300 x 600,
-    4.8 s, 200 px); draw ``phase`` from the sample's RNG for variety.
-    """
-    c = np.asarray(centers, float)
-    t = np.arange(c.shape[0]) / fps
-    cx = c[:, 0] + magnitude * np.sin(2 * math.pi * t / period + phase)
-    w, h = size
-    return np.stack([cx - w / 2, c[:, 1] - h / 2, cx + w / 2, c[:, 1] + h / 2], axis=-1)

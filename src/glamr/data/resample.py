@@ -12,23 +12,13 @@ import numpy as np
 import roma
 import torch
 
+from ..geometry.temporal import slerp_rotvec
 from .record import MotionSequence
 
 __all__ = ["CANONICAL_FPS", "slerp_rotvec", "resample_times", "resample_sequence", "true_runs",
            "finite_segments", "split_finite", "rotate_world", "torch_threads"]
 
 CANONICAL_FPS = 30.0
-
-
-def slerp_rotvec(r0: torch.Tensor, r1: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
-    """Element-wise slerp between rotation vectors ``r0, r1`` ``(..., 3)`` at ``alpha`` (broadcast, ``(...)``).
-
-    Shortest arc (``roma.unitquat_to_rotvec`` picks it), exact at ``alpha`` 0 and 1.
-    """
-    q0, q1 = roma.rotvec_to_unitquat(r0), roma.rotvec_to_unitquat(r1)
-    rel = roma.unitquat_to_rotvec(roma.quat_product(roma.quat_conjugation(q0), q1), shortest_arc=True)
-    step = roma.rotvec_to_unitquat(rel * alpha[..., None])
-    return roma.unitquat_to_rotvec(roma.quat_product(q0, step))
 
 
 def resample_times(num_frames: int, fps_in: float, fps_out: float) -> tuple[np.ndarray, np.ndarray]:

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 from .rotation import check_shape
 
-__all__ = ["focal_from_fov", "intrinsics_from_image_size", "project", "DEFAULT_FOV_DEG"]
+__all__ = ["focal_from_fov", "intrinsics_from_image_size", "project", "project_np", "DEFAULT_FOV_DEG"]
 
 #: Default field of view (degrees) along the larger image side when a video has no calibration.
 DEFAULT_FOV_DEG = 60.0
@@ -55,3 +56,8 @@ def project(x_cam: torch.Tensor, K: torch.Tensor, min_depth: float = 1e-3) -> to
     f = torch.stack([K[..., 0, 0], K[..., 1, 1]], dim=-1).unsqueeze(-2)
     c = torch.stack([K[..., 0, 2], K[..., 1, 2]], dim=-1).unsqueeze(-2)
     return xy * f + c
+
+
+def project_np(x_cam: np.ndarray, K: np.ndarray, min_depth: float = 1e-3) -> np.ndarray:
+    """:func:`project` for numpy: pixels ``(..., N, 2)`` of camera-frame points ``(..., N, 3)``, one ``K (3, 3)``."""
+    return x_cam[..., :2] / np.clip(x_cam[..., 2:3], min_depth, None) * K[[0, 1], [0, 1]] + K[:2, 2]

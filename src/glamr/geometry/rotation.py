@@ -14,6 +14,7 @@ import roma
 import torch
 
 __all__ = [
+    "rotation_between",
     "aa_to_matrix",
     "matrix_to_aa",
     "aa_to_quat",
@@ -102,3 +103,19 @@ def rot_z(angle: torch.Tensor) -> torch.Tensor:
     c, s = torch.cos(angle), torch.sin(angle)
     o, z = torch.ones_like(angle), torch.zeros_like(angle)
     return torch.stack([c, -s, z, s, c, z, z, z, o], dim=-1).reshape(*angle.shape, 3, 3)
+
+
+def rotation_between(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """The smallest rotation ``(..., 3, 3)`` taking unit vectors ``a`` onto ``b`` ``(..., 3)``.
+
+    Rodrigues about the axis ``a x b``: ``I + [v]_x + [v]_x^2 / (1 + a.b)`` with ``v = a x b``; identity for
+    ``a = b``; near ``a = -b`` the rotation is ill-defined and the clamp keeps it finite.
+    """
+    v = torch.cross(a, b, dim=-1)
+    c = (a * b).sum(-1)
+    vx = torch.zeros(*v.shape[:-1], 3, 3, dtype=v.dtype, device=v.device)
+    vx[..., 0, 1], vx[..., 0, 2] = -v[..., 2], v[..., 1]
+    vx[..., 1, 0], vx[..., 1, 2] = v[..., 2], -v[..., 0]
+    vx[..., 2, 0], vx[..., 2, 1] = -v[..., 1], v[..., 0]
+    eye = torch.eye(3, dtype=v.dtype, device=v.device).expand_as(vx)
+    return eye + vx + vx @ vx / (1.0 + c)[..., None, None].clamp(min=1e-6)

@@ -17,7 +17,6 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
 import roma
 import torch
 from torch import nn
@@ -30,7 +29,6 @@ from ..geometry import (
     ego_to_global,
     global_to_ego,
     heading_rotation,
-    matrix_to_aa,
     wrap_angle,
 )
 from .baselines import standing_still, walk_straight
@@ -224,8 +222,8 @@ class TrajPredModule(CVAEModule):
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 100,
                  default_window: int = 100, optimizer: dict | None = None, kl_weight: float = 1e-3,
                  num_samples: int = 5, monitor: str = "val/pos_err",
-                 sweep_metrics: list[str] | None = None, pose_noise_deg: float = 0.0,
-                 arm_aug_prob: float = 0.0, arm_aug_deg: float = 30.0, torso_aug_deg: float = 0.0) -> None:
+                 sweep_metrics: list[str] | None = None, pose_noise_deg: float = 5.0,
+                 arm_aug_prob: float = 0.5, arm_aug_deg: float = 30.0, torso_aug_deg: float = 0.0) -> None:
         super().__init__()
         body = _plain(body)
         net = _plain(net) or {}
@@ -241,19 +239,24 @@ class TrajPredModule(CVAEModule):
         self.val_metrics = nn.ModuleDict({f"{r}_{e}": WeightedMean() for r in self.rows for e in self.errs})
         self.test_metrics = nn.ModuleDict({f"{r}_{e}": WeightedMean() for r in self.rows for e in self.errs})
 
+    def augment_pose(self, pose: torch.Tensor) -> torch.Tensor:
+        """The training augmentations of ``pose (B, T, 23, 3)`` (``arm_aug_*``, ``torso_aug_deg``,
+        ``pose_noise_deg``); the input itself when all are off."""
+        h = self.hparams
+        if h.arm_aug_prob > 0:
+            pose = randomize_arms(pose, float(h.arm_aug_prob), float(h.arm_aug_deg), float(h.torso_aug_deg))
+        if h.pose_noise_deg > 0:
+            pose = jitter_pose(pose, float(h.pose_noise_deg))
+        return pose
+
     def batch_cond(self, batch: dict[str, torch.Tensor]) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor]:
         trans, R = canonicalize(batch["trans"], aa_to_matrix(batch["root_orient"]))
         psi = global_to_ego(trans, R)
         joints = batch["joints_local"]
         if self.training:
-            pose = batch["body_pose"]
-            p_arm, noise = float(self.hparams.get("arm_aug_prob", 0.0)), float(self.hparams.get("pose_noise_deg", 0.0))
-            if p_arm > 0:
-                pose = randomize_arms(pose, p_arm, float(self.hparams.get("arm_aug_deg", 30.0)),
-                                      float(self.hparams.get("torso_aug_deg", 0.0)))
-            if noise > 0:
-                pose = jitter_pose(pose, noise)
-            if p_arm > 0 or noise > 0:
+            h = self.hparams
+            if h.arm_aug_prob > 0 or h.pose_noise_deg > 0:
+                pose = self.augment_pose(batch["body_pose"])
                 b = batch.get("betas")
                 with torch.no_grad():  # root-free joints (B, T, 24, 3) of the augmented pose
                     joints = self.body(pose, betas=None if b is None else b[:, None]).joints
@@ -312,91 +315,5 @@ class TrajPredModule(CVAEModule):
         return predict_trajectory(self, body_pose, **kwargs)
 
 
-@torch.no_grad()
-def evaluate_sequences(model: TrajPredModule, arrays: Any, max_frames: int | None = None) -> dict[str, dict[str, float]]:
-    """Errors over whole sequences of a prepared split (``glamr.data.cache.MotionArrays``), frame-weighted.
-
-    Rows: ``model`` (prior mean), ``still``, ``straight``; columns as :func:`glamr.models.metrics.root_errors`.
-    """
-    sums: dict[str, dict[str, float]] = {r: {} for r in ("model", "still", "straight")}
-    total = 0.0
-    dev = next(model.net.parameters()).device
-    for i in range(arrays.num_sequences):
-        a, b = int(arrays.offsets[i]), int(arrays.offsets[i + 1])
-        if max_frames:
-            b = min(b, a + max_frames)
-        if b - a < 2:
-            continue
-        as_t = lambda x: torch.as_tensor(np.asarray(x[a:b]), dtype=torch.float32, device=dev)[None]  # noqa: E731
-        gt_t, gt_R = canonicalize(as_t(arrays.trans), aa_to_matrix(as_t(arrays.root_orient)))
-        betas = torch.as_tensor(np.asarray(arrays.betas[i]), dtype=torch.float32, device=dev)
-        pred = predict_trajectory(model, as_t(arrays.body_pose)[0], betas=betas, mean=True)
-        rows = {"model": root_errors(pred["trans"], pred["R"], gt_t, gt_R),
-                "still": root_errors(*standing_still(gt_t, gt_R), gt_t, gt_R),
-                "straight": root_errors(*walk_straight(gt_t, gt_R), gt_t, gt_R)}
-        n = float(b - a)
-        total += n
-        for r, errs in rows.items():
-            for e, v in errs.items():
-                sums[r][e] = sums[r].get(e, 0.0) + float(v.reshape(-1)[0]) * n
-    return {r: {e: v / max(total, 1.0) for e, v in errs.items()} for r, errs in sums.items()}
-
-
-def format_table(table: dict[str, dict[str, float]], window: int, num_samples: int, title: str | None = None) -> str:
-    names = {"model": "CVAE (prior mean)", "recon": "CVAE reconstruction (posterior)",
-             "best": f"CVAE best-of-{num_samples}", "still": "baseline: standing still",
-             "straight": "baseline: straight at mean speed"}
-    head = title or f"Root trajectory errors over {window}-frame windows (aligned at frame 0)"
-    table = {r: e for r, e in table.items() if e}
-    lines = [head, f"{'':<34}{'mean pos (m)':>13}{'final pos (m)':>14}{'heading (deg)':>14}{'height (m)':>11}"]
-    for r, e in table.items():
-        lines.append(f"{names.get(r, r):<34}{e['pos']:13.3f}{e['final_pos']:14.3f}{e['heading_deg']:14.2f}"
-                     f"{e['height']:11.3f}")
-    return "\n".join(lines)
-
-
-@torch.no_grad()
-def predict_trajectory(model: TrajPredModule, body_pose: Any, betas: Any = None, num_samples: int = 1, *,
-                       mean: bool = False, generator: torch.Generator | None = None,
-                       seed: int | None = None) -> dict[str, torch.Tensor]:
-    """Predict global trajectories from body motion alone.
-
-    Args:
-        model: a :class:`TrajPredModule`.
-        body_pose: axis-angle ``(T, 23, 3)`` or a batch ``(B, T, 23, 3)`` (e.g. several infilled samples).
-        betas: shape vector ``(K,)`` or ``(B, K)`` of the body model (None: mean shape).
-        num_samples: latent samples per input; ``mean=True`` decodes the prior mean (then 1 sample).
-    Returns:
-        dict with ``psi (S, [B,] T, 10)``, ``trans (S, [B,] T, 3)``, ``root_orient`` (axis-angle, same
-        leading shape) and ``R`` (rotation matrices); each trajectory starts at the origin with heading 0.
-    """
-    param = next(model.net.parameters())
-    pose = torch.as_tensor(np.asarray(body_pose) if not isinstance(body_pose, torch.Tensor) else body_pose)
-    pose = pose.to(device=param.device, dtype=param.dtype)
-    single = pose.dim() == 3
-    if single:
-        pose = pose[None]
-    if betas is not None:
-        betas = torch.as_tensor(np.asarray(betas) if not isinstance(betas, torch.Tensor) else betas)
-        betas = betas.to(device=param.device, dtype=param.dtype)
-        betas = betas.reshape(-1, betas.shape[-1]).expand(pose.shape[0], -1)[:, None]
-    B, T = pose.shape[:2]
-    if generator is None and seed is not None:
-        generator = torch.Generator(device="cpu").manual_seed(seed)
-    was_training = model.net.training
-    model.net.eval()
-    try:
-        joints = model.body(pose, betas=betas).joints  # (B, T, 24, 3), no root rotation / translation
-        rest = model.body.rest_joints(None if betas is None else betas[:, 0]).to(joints.dtype)
-        cond = make_cond(joints, rest.reshape(-1, NUM_JOINTS, 3))
-        S = 1 if mean else int(num_samples)
-        psi = model.net.sample(cond, S, generator=generator, mean=mean).reshape(S, B, T, PSI_DIM)
-        psi = model.net.denormalize(psi)
-        psi[..., 0, [0, 1, DPHI]] = 0.0
-    finally:
-        model.net.train(was_training)
-    trans, R = ego_to_global(psi)
-    out = {"psi": psi, "trans": trans, "R": R, "root_orient": matrix_to_aa(R)}
-    if single:
-        out = {k: v[:, 0] for k, v in out.items()}
-    return out
+# the inference API and whole-sequence evaluation live in traj_infer.py
+from .traj_infer import evaluate_sequences, format_table, predict_trajectory  # noqa: E402

@@ -13,9 +13,10 @@ nearest frames where the reference is visible).
 """
 from __future__ import annotations
 
+import roma
 import torch
 
-from ..geometry import compose, invert, make_transform, omega, rot_z
+from ..geometry import compose, invert, make_transform, nearest_visible, omega, quat_slerp, rot_z
 
 __all__ = ["chain_cameras", "pose_matrix", "implied_cameras", "fill_camera_gaps", "interpolate_camera_gaps",
            "init_cameras", "placement_to_reference"]
@@ -38,14 +39,11 @@ def fill_camera_gaps(C: torch.Tensor, has: torch.Tensor) -> torch.Tensor:
     If no frame is valid, the identity is returned everywhere.
     """
     F = C.shape[0]
-    idx = torch.arange(F, device=C.device)
     if not bool(has.any()):
         return torch.eye(4, dtype=C.dtype, device=C.device).expand(F, 4, 4).clone()
-    last = torch.where(has, idx, torch.full_like(idx, -1))
-    last = torch.cummax(last, dim=0).values
-    first = int(idx[has][0])
-    last = torch.where(last < 0, torch.full_like(last, first), last)
-    return C[last]
+    prev, _ = nearest_visible(has)
+    first = int(torch.nonzero(has)[0])
+    return C[torch.where(prev < 0, torch.full_like(prev, first), prev)]
 
 
 def interpolate_camera_gaps(C: torch.Tensor, has: torch.Tensor) -> torch.Tensor:
@@ -55,16 +53,11 @@ def interpolate_camera_gaps(C: torch.Tensor, has: torch.Tensor) -> torch.Tensor:
     For a first-order smoothness term this is the exact minimiser over the gap frames, which no data term
     constrains. ``C`` ``(F, 4, 4)`` camera-to-world, ``has`` ``(F,)``.
     """
-    import roma
-
-    from ..models.baselines import quat_slerp  # element-wise (roma's slerp is an outer product)
-
     F = C.shape[0]
     if not bool(has.any()):
         return fill_camera_gaps(C, has)
     idx = torch.arange(F, device=C.device)
-    prev = torch.where(has, idx, torch.full_like(idx, -1)).cummax(0).values
-    nxt = torch.where(has, idx, torch.full_like(idx, F)).flip(0).cummin(0).values.flip(0)
+    prev, nxt = nearest_visible(has)
     first, last = int(idx[has][0]), int(idx[has][-1])
     prev = torch.where(prev < 0, torch.full_like(prev, first), prev)
     nxt = torch.where(nxt >= F, torch.full_like(nxt, last), nxt)
@@ -77,7 +70,7 @@ def interpolate_camera_gaps(C: torch.Tensor, has: torch.Tensor) -> torch.Tensor:
     return torch.where(has[:, None, None], C, out)
 
 
-def init_cameras(C_implied: torch.Tensor, vis: torch.Tensor, gaps: str = "copy") -> torch.Tensor:
+def init_cameras(C_implied: torch.Tensor, vis: torch.Tensor, gaps: str) -> torch.Tensor:
     """Eq. 1: ``C_t = Omega(mean over visible people of C_implied)``. ``C_implied`` ``(P, F, 4, 4)``.
 
     Frames with nobody visible: ``gaps="copy"`` takes the most recent camera (the seed's rule),

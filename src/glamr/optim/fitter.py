@@ -7,14 +7,14 @@ to those joints, and evaluates the loss terms — vectorised over people and fra
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from dataclasses import dataclass, fields
+from typing import Callable, Iterable, Mapping
 
 import torch
 
+from ..config.optim import LossWeights, MethodConfig, OptimConfig, StageConfig
 from ..geometry import ego_to_global, invert, make_transform, matrix_to_rot6d, rot6d_to_matrix
 from .losses import (
-    PSI_WEIGHTS_PAPER,
     camera_frame_loss,
     camera_motion_loss,
     camera_smoothness,
@@ -25,12 +25,11 @@ from .losses import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FitInputs", "Stage", "FitResult", "GlobalFitter", "LOSS_TERMS", "SPHERE_RADII"]
+__all__ = ["FitInputs", "FitState", "FitResult", "GlobalFitter", "TERMS", "LOSS_TERMS", "SPHERE_RADII",
+           "stage_variables", "fit"]
 
-LOSS_TERMS = ("l2d", "traj", "reg", "cam", "pen", "vo")
-
-#: step scale of the trajectory offsets (dx, dy, z, dphi, eta) relative to the stage's learning rate
-PSI_STEP_SCALE = (0.05, 0.05, 1.0, 0.02, 1.0)
+#: the loss terms: the fields of :class:`glamr.config.optim.LossWeights`
+LOSS_TERMS = tuple(f.name for f in fields(LossWeights))
 
 #: body-volume sphere radius (m) per SMPL joint; bone midpoints take the mean of their two ends
 SPHERE_RADII = (0.12, 0.09, 0.09, 0.12, 0.06, 0.06, 0.13, 0.05, 0.05, 0.13, 0.05, 0.05,
@@ -83,40 +82,55 @@ class FitInputs:
         return bool((self.vis.sum(0) >= 2).any()) or self.has_camera_motion
 
 
+def stage_variables(stage: StageConfig, shared: bool) -> tuple[str, ...]:
+    """The variables a stage moves; ``shared``: :attr:`FitInputs.shared_view`. Without a shared view every data
+    term is invariant to moving a person's trajectory and the camera together, so a stage that moves both at
+    a high rate shifts the trajectories off the predictor's for nothing but camera smoothness
+    (``solo_vars``)."""
+    return tuple(stage.vars if shared or stage.solo_vars is None else stage.solo_vars)
+
+
 @dataclass
-class Stage:
-    name: str
-    vars: tuple[str, ...] = ("traj", "camera")
-    lr: float = 1e-3
-    iters: int = 500
-    weights: dict[str, float] = field(default_factory=lambda: dict(l2d=1.0, traj=1e5, reg=100.0, cam=1e4, pen=1e5))
-    #: the variables when no two people are visible in the same frame -- one person, or people seen only at
-    #: different times (None: ``vars``). Then every data term is invariant to moving a person's trajectory and
-    #: the camera together, so a stage that moves both at a high rate shifts the trajectories off the
-    #: predictor's for nothing but camera smoothness.
-    solo_vars: tuple[str, ...] | None = None
+class FitState:
+    """What a loss term reads: the inputs, the optim config and the current world state."""
 
-    def variables(self, shared: bool) -> tuple[str, ...]:
-        """The variables of this stage; ``shared``: two or more people are visible in some frame."""
-        return self.vars if shared or self.solo_vars is None else self.solo_vars
+    inputs: FitInputs
+    optim: OptimConfig
+    psi: torch.Tensor  # (P, F, 10)
+    trans: torch.Tensor  # (P, F, 3)
+    R: torch.Tensor  # (P, F, 3, 3) root orientation
+    joints: torch.Tensor  # (P, F, 24, 3) world joints
+    T_w2c: torch.Tensor  # (F, 4, 4)
+    cameras: Callable[[], torch.Tensor]  # the current cameras T_c2w (F, 4, 4), built anew for each term
+    sphere_radii: torch.Tensor  # (24 + 23,) radii of the joint and bone-midpoint spheres
+    bones: tuple[torch.Tensor, torch.Tensor]  # (child, parent) joint indices of the 23 bones
 
-    @classmethod
-    def from_config(cls, c: Mapping[str, Any]) -> "Stage":
-        w = dict(c.get("weights", {}))
-        unknown = set(w) - set(LOSS_TERMS)
-        if unknown:
-            raise ValueError(f"optim stage {c.get('name')!r}: unknown loss weight(s) {sorted(unknown)}; "
-                             f"valid: {list(LOSS_TERMS)}")
-        solo = c.get("solo_vars")
-        for key, names in (("vars", c.get("vars", ())), ("solo_vars", solo or ())):
-            bad_vars = set(names) - {"traj", "camera"}
-            if bad_vars:
-                raise ValueError(f"optim stage {c.get('name')!r}: unknown {key} {sorted(bad_vars)}; "
-                                 "valid: traj, camera")
-        return cls(name=str(c.get("name", "stage")), vars=tuple(c.get("vars", ("traj", "camera"))),
-                   lr=float(c.get("lr", 1e-3)), iters=int(c.get("iters", 500)),
-                   weights={k: float(w.get(k, 0.0)) for k in LOSS_TERMS},
-                   solo_vars=None if solo is None else tuple(solo))
+    def T_c2w(self) -> torch.Tensor:
+        return self.cameras()
+
+
+def _penetration(s: FitState) -> torch.Tensor | None:
+    if s.inputs.num_people < 2:
+        return None
+    child, parent = s.bones
+    mids = 0.5 * (s.joints[:, :, child] + s.joints[:, :, parent])
+    return penetration_loss(torch.cat([s.joints, mids], dim=2), s.inputs.exists, s.sphere_radii)
+
+
+#: every loss term, one line each, in the order they are summed; a term returns None where it does not apply.
+#: The names are the fields of LossWeights (docs/ARCHITECTURE.md, "A loss term").
+TERMS: dict[str, Callable[[FitState], torch.Tensor | None]] = {
+    "l2d": lambda s: reprojection_loss(s.joints, s.T_w2c, s.inputs.K, s.inputs.kp2d, s.inputs.vis,
+                                       sigma=s.optim.robust_sigma),
+    "traj": lambda s: camera_frame_loss(s.joints[:, :, 0], s.R, s.T_w2c, s.inputs.est_c_pelvis, s.inputs.est_c_R,
+                                        s.inputs.vis, rot_weight=s.optim.traj_rot_weight,
+                                        depth_weight=s.optim.traj_depth_weight),
+    "reg": lambda s: trajectory_regularizer(s.psi, s.inputs.psi_hat, s.inputs.exists, tuple(s.optim.psi_weights)),
+    "cam": lambda s: camera_smoothness(s.T_c2w()),
+    "vo": lambda s: (camera_motion_loss(s.T_c2w(), s.inputs.cam_rel, s.inputs.cam_rel_w)
+                     if s.inputs.has_camera_motion else None),
+    "pen": _penetration,
+}
 
 
 @dataclass
@@ -133,40 +147,22 @@ class FitResult:
 class GlobalFitter:
     """Runs the configured stages with Adam and keeps the last finite state."""
 
-    def __init__(
-        self,
-        inputs: FitInputs,
-        psi_weights: Iterable[float] = PSI_WEIGHTS_PAPER,
-        robust_sigma: float = 100.0,
-        cam_smooth_order: int = 1,
-        traj_rot_weight: float = 1.0,
-        traj_depth_weight: float = 1.0,
-        traj_relative: bool = False,
-        psi_step_scale: Iterable[float] = PSI_STEP_SCALE,
-        place_step_scale: float = 1.0,
-        progress: bool = True,
-    ) -> None:
+    def __init__(self, inputs: FitInputs, optim: OptimConfig, progress: bool) -> None:
         self.x = inputs
-        self.psi_weights = tuple(float(w) for w in psi_weights)
-        self.robust_sigma = float(robust_sigma)
-        self.cam_smooth_order = int(cam_smooth_order)
-        self.traj_rot_weight = float(traj_rot_weight)
-        self.traj_depth_weight = float(traj_depth_weight)
-        self.traj_relative = bool(traj_relative)
+        self.optim = optim
         self.progress = progress
         dtype = inputs.psi_hat.dtype
         # d_psi = theta * scale: Adam moves every theta by ~lr per step, and dx, dy, dphi are summed over
         # time, so their steps are scaled down to keep the accumulated trajectory change per step bounded.
         # A track's first (dx, dy, dphi) is not a step but where the person is and faces in the world (the
-        # padding before it sums to the origin); scaled down like a velocity, a person could be moved as a
-        # whole by only ~0.1 m in the default schedule, and the fit bent the trajectory instead.
-        sc = tuple(float(v) for v in psi_step_scale)
+        # padding before it sums to the origin): it takes place_step_scale.
+        sc = tuple(float(v) for v in optim.psi_step_scale)
         base = inputs.psi_hat.new_tensor([sc[0], sc[1], sc[2], sc[3]] + [sc[4]] * 6)
         self.psi_scale = base.expand_as(inputs.psi_hat).clone()
         # only a track's very first frame: after a hole in a track the next entry is again a step
         start = inputs.exists & (inputs.exists.cumsum(1) == 1)  # (P, F)
         for d in (0, 1, 3):
-            self.psi_scale[..., d][start] = float(place_step_scale)
+            self.psi_scale[..., d][start] = float(optim.place_step_scale)
         if inputs.psi_init is None:
             self.d_psi = torch.zeros_like(inputs.psi_hat, requires_grad=True)
         else:
@@ -198,26 +194,24 @@ class GlobalFitter:
         joints = torch.einsum("pfij,pfkj->pfki", R, self.x.body_joints) + pelvis[:, :, None, :]
         return psi, trans, R, joints
 
-    def loss_terms(self, weights: Mapping[str, float]) -> dict[str, torch.Tensor]:
+    def state(self) -> FitState:
         psi, trans, R, joints = self.world()
-        T_w2c = invert(self.T_c2w())
-        x = self.x
+        return FitState(inputs=self.x, optim=self.optim, psi=psi, trans=trans, R=R, joints=joints,
+                        T_w2c=invert(self.T_c2w()), cameras=self.T_c2w, sphere_radii=self.sphere_radii,
+                        bones=(self._bone_child, self._bone_parent))
+
+    def loss_terms(self, weights: LossWeights) -> dict[str, torch.Tensor]:
+        """The unweighted terms with a non-zero weight that apply (``TERMS`` order)."""
+        unknown = [f.name for f in fields(weights) if f.name not in TERMS]
+        if unknown:
+            raise ValueError(f"loss weight(s) {unknown} have no term in glamr.optim.fitter.TERMS")
+        s = self.state()
         out: dict[str, torch.Tensor] = {}
-        if weights.get("l2d", 0.0):
-            out["l2d"] = reprojection_loss(joints, T_w2c, x.K, x.kp2d, x.vis, sigma=self.robust_sigma)
-        if weights.get("traj", 0.0):
-            out["traj"] = camera_frame_loss(joints[:, :, 0], R, T_w2c, x.est_c_pelvis, x.est_c_R, x.vis,
-                                            rot_weight=self.traj_rot_weight, depth_weight=self.traj_depth_weight,
-                                            relative=self.traj_relative)
-        if weights.get("reg", 0.0):
-            out["reg"] = trajectory_regularizer(psi, x.psi_hat, x.exists, self.psi_weights)
-        if weights.get("cam", 0.0):
-            out["cam"] = camera_smoothness(self.T_c2w(), order=self.cam_smooth_order)
-        if weights.get("vo", 0.0) and x.has_camera_motion:
-            out["vo"] = camera_motion_loss(self.T_c2w(), x.cam_rel, x.cam_rel_w)
-        if weights.get("pen", 0.0) and x.num_people > 1:
-            mids = 0.5 * (joints[:, :, self._bone_child] + joints[:, :, self._bone_parent])
-            out["pen"] = penetration_loss(torch.cat([joints, mids], dim=2), x.exists, self.sphere_radii)
+        for name, term in TERMS.items():
+            if getattr(weights, name, 0.0):
+                v = term(s)
+                if v is not None:
+                    out[name] = v
         return out
 
     # -- optimization ----------------------------------------------------------------------------------
@@ -233,9 +227,10 @@ class GlobalFitter:
             for p, s in zip((self.d_psi, self.cam_r6, self.cam_pos), snap):
                 p.copy_(s)
 
-    def run_stage(self, stage: Stage) -> tuple[dict[str, list[float]], str | None]:
-        params = self._params(stage.variables(self.x.shared_view))
-        curves: dict[str, list[float]] = {k: [] for k in (*LOSS_TERMS, "total")}
+    def run_stage(self, name: str, stage: StageConfig) -> tuple[dict[str, list[float]], str | None]:
+        params = self._params(stage_variables(stage, self.x.shared_view))
+        terms_all = tuple(f.name for f in fields(stage.weights))
+        curves: dict[str, list[float]] = {k: [] for k in (*terms_all, "total")}
         if not params or stage.iters <= 0:
             return curves, None
         opt = torch.optim.Adam(params, lr=stage.lr)
@@ -243,28 +238,28 @@ class GlobalFitter:
         if self.progress:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=stage.iters, desc=f"optimize[{stage.name}]", leave=False, dynamic_ncols=True)
+            bar = tqdm(total=stage.iters, desc=f"optimize[{name}]", leave=False, dynamic_ncols=True)
         stopped = None
         good = self._snapshot()
         try:
             for it in range(stage.iters):
                 opt.zero_grad(set_to_none=True)
                 terms = self.loss_terms(stage.weights)
-                weighted = {k: stage.weights[k] * v for k, v in terms.items()}
+                weighted = {k: getattr(stage.weights, k) * v for k, v in terms.items()}
                 total = sum(weighted.values()) if weighted else None
                 if total is None:
                     break
                 if not torch.isfinite(total):
                     bad = [k for k, v in terms.items() if not torch.isfinite(v)]
                     stopped = f"non-finite loss term(s) {bad} at iteration {it}; kept the last finite state"
-                    log.warning("stage %s: %s", stage.name, stopped)
+                    log.warning("stage %s: %s", name, stopped)
                     self._restore(good)
                     break
                 good = self._snapshot()
                 total.backward()
                 opt.step()
                 vals = {k: float(v.detach()) for k, v in weighted.items()}
-                for k in LOSS_TERMS:
+                for k in terms_all:
                     curves[k].append(vals.get(k, 0.0))
                 curves["total"].append(float(total.detach()))
                 if bar is not None:
@@ -284,14 +279,15 @@ class GlobalFitter:
                 self._restore(good)
         return curves, stopped
 
-    def run(self, stages: Iterable[Stage]) -> FitResult:
+    def run(self, stages: Mapping[str, StageConfig]) -> FitResult:
+        """Every stage of ``stages`` in order (its key is its name)."""
         losses: dict[str, dict[str, list[float]]] = {}
         stopped: dict[str, str] = {}
-        for st in stages:
-            curves, why = self.run_stage(st)
-            losses[st.name] = curves
+        for name, st in stages.items():
+            curves, why = self.run_stage(name, st)
+            losses[name] = curves
             if why:
-                stopped[st.name] = why
+                stopped[name] = why
         return self.result(losses, stopped)
 
     @torch.no_grad()
@@ -299,3 +295,19 @@ class GlobalFitter:
         psi, trans, R, joints = self.world()
         return FitResult(trans=trans, root_R=R, joints=joints, psi=psi, T_w2c=invert(self.T_c2w()),
                          losses=losses or {}, stopped=stopped or {})
+
+
+def fit(inputs: FitInputs, method: MethodConfig, optim: OptimConfig, progress: bool) -> FitResult:
+    """Stage 5, step 3: the stages of ``optim`` when ``method.optimize``, then the read-out.
+
+    The read-out is the world state; when the method optimizes and ``optim.observed_root_fade`` is set,
+    every person's root orientation on visible frames is the one the optimized camera saw
+    (:func:`glamr.optim.readout.observed_root`), faded into the gaps.
+    """
+    fitter = GlobalFitter(inputs, optim, progress)
+    res = fitter.run(optim.stages) if method.optimize else fitter.result()
+    if method.optimize and optim.observed_root_fade is not None:
+        from .readout import apply_observed_root
+
+        apply_observed_root(res, inputs, optim)
+    return res

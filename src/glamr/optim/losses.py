@@ -43,7 +43,7 @@ def reprojection_loss(
     K: torch.Tensor,
     kp2d: torch.Tensor,
     vis: torch.Tensor,
-    sigma: float = 100.0,
+    sigma: float,
 ) -> torch.Tensor:
     """L2D: confidence-weighted robust reprojection error (pixels^2) on visible frames.
 
@@ -69,26 +69,21 @@ def camera_frame_loss(
     est_c_pelvis: torch.Tensor,
     est_c_R: torch.Tensor,
     vis: torch.Tensor,
-    rot_weight: float = 1.0,
-    depth_weight: float = 1.0,
-    relative: bool = False,
+    rot_weight: float,
+    depth_weight: float,
 ) -> torch.Tensor:
     """Ltraj: the global root mapped into the camera must match the estimator's camera-frame root.
 
     ``w_pelvis`` ``(P, F, 3)``, ``w_R`` ``(P, F, 3, 3)``, estimates ``(P, F, 3)`` / ``(P, F, 3, 3)``.
     Squared translation error (m^2) — its component along the camera's optical axis (depth, where monocular
     estimates are least reliable and the 2D keypoints already constrain scale) weighted by ``depth_weight``
-    — plus ``rot_weight`` times the squared 6D difference of orientations. ``relative=True`` divides the
-    translation error by the estimated depth (a scale-free error, so far people do not dominate).
+    — plus ``rot_weight`` times the squared 6D difference of orientations.
     """
     R, t = T_w2c[:, :3, :3], T_w2c[:, :3, 3]
     c_pelvis = torch.einsum("fij,pfj->pfi", R, w_pelvis) + t[None]
     c_R = R[None] @ w_R
     est = torch.nan_to_num(est_c_pelvis)
     d = c_pelvis - est
-    if relative:
-        # monocular position errors grow with distance: compare relative to the estimated depth
-        d = d / est[..., 2:3].abs().clamp(min=1.0)
     e_t = d[..., :2].square().sum(-1) + depth_weight * d[..., 2].square()
     e_r = (matrix_to_rot6d(c_R) - matrix_to_rot6d(torch.nan_to_num(est_c_R))).square().sum(-1)
     return masked_mean(e_t + rot_weight * e_r, vis)
@@ -104,13 +99,12 @@ def trajectory_regularizer(
     return masked_mean((d.square() * w).sum(-1), exists)
 
 
-def camera_smoothness(T_c2w: torch.Tensor, order: int = 1) -> torch.Tensor:
-    """Lcam: squared finite differences (order 1: velocity, 2: acceleration) of camera position and 6D rotation."""
+def camera_smoothness(T_c2w: torch.Tensor) -> torch.Tensor:
+    """Lcam: squared frame-to-frame differences (velocity) of camera position and 6D rotation."""
     x = torch.cat([T_c2w[:, :3, 3], matrix_to_rot6d(T_c2w[:, :3, :3])], dim=-1)
-    for _ in range(order):
-        if x.shape[0] < 2:
-            return x.new_zeros(())
-        x = x[1:] - x[:-1]
+    if x.shape[0] < 2:
+        return x.new_zeros(())
+    x = x[1:] - x[:-1]
     return x.square().sum(-1).mean()
 
 

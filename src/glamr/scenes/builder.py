@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..geometry import matrix_to_aa
+from ..geometry import matrix_to_aa, project_np
 from .camera import world_to_camera
 from .estimates import person_estimates
 from .estimator import simulate_estimates
@@ -19,7 +19,7 @@ __all__ = ["make_track", "project_points", "root_orient_from_joints", "rigid_wor
 def project_points(T_w2c: np.ndarray, K: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame points ``(T, N, 3)`` and pixels ``(T, N, 2)`` of world points with per-frame ``T_w2c``."""
     pc = np.einsum("tij,tnj->tni", T_w2c[:, :3, :3], pts) + T_w2c[:, None, :3, 3]
-    uv = pc[..., :2] / np.clip(pc[..., 2:3], 1e-3, None) * K[[0, 1], [0, 1]] + K[:2, 2]
+    uv = project_np(pc, K)
     return pc, uv
 
 

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from ..data.record import MotionSequence
-from ..geometry import aa_to_matrix, intrinsics_from_image_size
+from ..geometry import aa_to_matrix, intrinsics_from_image_size, project_np
 from ..utils.errors import UserError
 from .camera import world_to_camera
 from .estimator import ou_noise, simulate_estimates
@@ -243,7 +243,7 @@ def _views(placed, starts, joints, T_w2c, K, cfg, rng, fps) -> list[dict]:
         Tc = T_w2c[frames]
         jc = np.einsum("tij,tnj->tni", Tc[:, :3, :3], jw) + Tc[:, None, :3, 3]
         z = jc[..., 2]
-        uv = jc[..., :2] / np.clip(z, 1e-3, None)[..., None] * K[[0, 1], [0, 1]] + K[:2, 2]
+        uv = project_np(jc, K)
         front = z > 0.1
         bbox = bbox_from_points(uv, 0.1, valid=front)
         vis = front.all(-1) & (box_inside_fraction(bbox, image_box) >= float(cfg.min_box_inside))

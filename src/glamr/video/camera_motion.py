@@ -163,10 +163,10 @@ def _gray(frame: np.ndarray) -> np.ndarray:
 def _rigid_ransac(A: np.ndarray, B: np.ndarray, rng: np.random.Generator, iters: int, tol: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rigid ``(R, t)`` with ``B ~ R A + t`` (points ``(N, 3)``) by RANSAC over 3-point samples, every
-    hypothesis fitted at once (:func:`glamr.eval.alignment.similarity_transform`), refitted on the inliers."""
+    hypothesis fitted at once (:func:`glamr.geometry.similarity_transform`), refitted on the inliers."""
     import torch
 
-    from ..eval.alignment import similarity_transform
+    from ..geometry import similarity_transform
 
     idx = np.stack([rng.choice(len(A), 3, replace=False) for _ in range(iters)])  # (iters, 3)
     At, Bt = torch.as_tensor(A), torch.as_tensor(B)

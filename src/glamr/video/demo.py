@@ -192,7 +192,8 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
     from ..body import build_body_model
     from ..eval.results import load_result, save_result
     from ..geometry import intrinsics_from_image_size
-    from ..optim.pipeline import MethodSpec, fit_settings, optimize_scene
+    from ..config.optim import method_config, optim_config
+    from ..optim.pipeline import Networks, optimize_from_config
     from ..scenes.record import load_scene, save_scene
     from . import export
     from .frames import iter_frames, probe_video
@@ -276,13 +277,10 @@ def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> d
             print(f"==> 3/4 reuse {result_path}")
         else:
             try:
-                opt_stages, fit_kwargs, scene_kwargs = fit_settings(cfg.optim)
+                optim_config(cfg.optim), method_config(cfg.methods.glamr, "glamr")
             except ValueError as e:
                 raise UserError(str(e)) from None
-            spec = MethodSpec.from_config("glamr", cfg.methods.glamr)
-            result, oinfo = optimize_scene(scene, body, spec, opt_stages, infiller, traj_pred, fit_kwargs,
-                                           min_visible=int(cfg.min_visible_frames), seed=int(cfg.seed),
-                                           progress=bool(cfg.progress), **scene_kwargs)
+            result, oinfo = optimize_from_config(scene, Networks(body, infiller, traj_pred), cfg, "glamr")
             if len(oinfo["excluded"]) == len(scene.persons):
                 raise UserError(f"{video}: nobody is visible in {cfg.min_visible_frames} frames or more")
             result.meta["config"] = {"optim": optim_cfg, "method": _plain(cfg.methods.glamr)}

@@ -35,16 +35,17 @@ import torch
 
 from ..body import JOINT_INDEX as J
 from ..body import BodyModel
-from ..geometry import matrix_to_aa, matrix_to_rot6d, rot6d_to_matrix
+from ..geometry import fill_nearest, matrix_to_aa, matrix_to_rot6d, project, rot6d_to_matrix
 from ..scenes.record import PersonTrack, SceneRecord
 from .config import PoseConfig
+from .pose_solve import lowpass_rotations, ray_rotation, smooth_series, solve_translation
 from .detect import MP_INDEX as M
 from .track import Track, TrackSet
 
 log = logging.getLogger(__name__)
 
 __all__ = ["KP_FROM_LANDMARKS", "DIRECTION_PAIRS", "landmarks_to_kp2d", "ray_rotation", "solve_translation",
-           "smooth_series", "fit_track", "fit_scene", "DEFAULT_POSE_CFG"]
+           "smooth_series", "lowpass_rotations", "fit_track", "fit_scene", "DEFAULT_POSE_CFG"]
 
 #: the defaults of ``pose.*`` in conf/video.yaml
 DEFAULT_POSE_CFG: dict[str, Any] = asdict(PoseConfig())
@@ -124,88 +125,6 @@ def landmarks_to_kp2d(lm2d: np.ndarray, vis: np.ndarray | None = None) -> np.nda
     if vis is not None:
         conf = conf * np.asarray(vis, bool)[:, None]
     return np.concatenate([xy, conf[..., None]], axis=-1).astype(np.float32)
-
-
-def ray_rotation(uv: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
-    """Rotations ``(..., 3, 3)`` taking the optical axis (0, 0, 1) onto the viewing ray of pixels ``uv (..., 2)``.
-
-    The smallest such rotation (about the axis ``z x d``); identity at the principal point.
-    """
-    d = torch.stack([(uv[..., 0] - K[0, 2]) / K[0, 0], (uv[..., 1] - K[1, 2]) / K[1, 1], torch.ones_like(uv[..., 0])],
-                    dim=-1)
-    d = d / d.norm(dim=-1, keepdim=True)
-    z = torch.zeros_like(d)
-    z[..., 2] = 1.0
-    v = torch.cross(z, d, dim=-1)
-    c = d[..., 2]
-    vx = torch.zeros(*d.shape[:-1], 3, 3, dtype=d.dtype)
-    vx[..., 0, 1], vx[..., 0, 2] = -v[..., 2], v[..., 1]
-    vx[..., 1, 0], vx[..., 1, 2] = v[..., 2], -v[..., 0]
-    vx[..., 2, 0], vx[..., 2, 1] = -v[..., 1], v[..., 0]
-    eye = torch.eye(3, dtype=d.dtype).expand_as(vx)
-    return eye + vx + vx @ vx / (1.0 + c)[..., None, None].clamp(min=1e-6)
-
-
-def solve_translation(joints: torch.Tensor, kp2d: torch.Tensor, K: torch.Tensor, min_depth: float = 0.5
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-frame translation ``t (T, 3)`` minimising the algebraic reprojection error of ``joints + t``.
-
-    Args:
-        joints: ``(T, N, 3)`` camera-frame joints of the posed body before translation.
-        kp2d: ``(T, N, 3)`` pixels + confidence (0 = unused).
-        K: ``(3, 3)``.
-    Returns:
-        ``t (T, 3)`` and ``ok (T,)`` (frames with at least 3 confident keypoints and a depth beyond
-        ``min_depth``).
-    """
-    f = torch.stack([K[0, 0], K[1, 1]])
-    c = torch.stack([K[0, 2], K[1, 2]])
-    w = kp2d[..., 2].clamp(min=0)  # (T, N)
-    r = kp2d[..., :2] - c  # (T, N, 2) centred pixels
-    # rows for axis a (0: x, 1: y): f_a t_a - r_a t_z = r_a Z - f_a X_a
-    T, N = joints.shape[:2]
-    A = torch.zeros(T, N, 2, 3, dtype=joints.dtype)
-    A[..., 0, 0] = f[0]
-    A[..., 1, 1] = f[1]
-    A[..., :, 2] = -r
-    b = r * joints[..., 2:3] - f * joints[..., :2]  # (T, N, 2)
-    sw = w.sqrt()[..., None]
-    A = (A * sw[..., None]).reshape(T, 2 * N, 3)
-    b = (b * sw).reshape(T, 2 * N)
-    AtA = A.transpose(1, 2) @ A + 1e-6 * torch.eye(3, dtype=A.dtype)
-    t = torch.linalg.solve(AtA, (A.transpose(1, 2) @ b[..., None]))[..., 0]
-    ok = ((w > 0).sum(-1) >= 3) & ((joints[..., 2].mean(-1) + t[:, 2]) > min_depth)
-    return t, ok
-
-
-def smooth_series(x: np.ndarray, w: np.ndarray, lam: float | Sequence[float]) -> np.ndarray:
-    """Weighted smoothing ``argmin_y sum_t w_t |y_t - x_t|^2 + lam sum_t |y_{t+1} - 2 y_t + y_{t-1}|^2``.
-
-    ``x (T, D)``, ``w (T,)`` (0 = no observation: the smoother interpolates, holding a straight line at
-    the ends), ``lam`` scalar or per-dimension ``(D,)``. Exact banded solve per dimension.
-    """
-    x = np.asarray(x, np.float64)
-    T, D = x.shape
-    lam = np.broadcast_to(np.asarray(lam, np.float64), (D,))
-    w = np.asarray(w, np.float64)
-    if T < 3:
-        return x.copy()
-    from scipy.linalg import solveh_banded
-
-    # D^T D of the second-difference operator, as the 3 upper bands of a symmetric banded matrix
-    e = np.zeros((T - 2, T))
-    i = np.arange(T - 2)
-    e[i, i], e[i, i + 1], e[i, i + 2] = 1.0, -2.0, 1.0
-    DtD = e.T @ e
-    bands = np.zeros((3, T))
-    for k in range(3):
-        bands[2 - k, k:] = np.diagonal(DtD, k)
-    out = np.empty_like(x)
-    for d in range(D):
-        ab = bands * lam[d]
-        ab[2] += w + 1e-9
-        out[:, d] = solveh_banded(ab, w * x[:, d])
-    return out
 
 
 def _root_from_landmarks(P: torch.Tensor) -> torch.Tensor:
@@ -306,7 +225,8 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
 
     # 2. rotations
     R0 = _root_from_landmarks(P)
-    R0 = torch.where(vis[:, None, None], R0, _fill_rot(R0, vis))
+    R0 = torch.where(vis[:, None, None], R0, fill_nearest(R0, vis) if bool(vis.any())
+                     else torch.eye(3, dtype=dt).expand_as(R0))
     x_root = matrix_to_rot6d(R0).clone().requires_grad_(True)
     x_body = matrix_to_rot6d(torch.eye(3, dtype=dt).expand(T, 23, 3, 3)).clone().requires_grad_(True)
     ident6 = matrix_to_rot6d(torch.eye(3, dtype=dt))
@@ -370,7 +290,7 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
             opt.zero_grad()
             loss, joints, _ = pose_terms(x_root, x_body)
             x = joints + trans[:, None]
-            uv = Kt[:2, :2].diagonal() * x[..., :2] / x[..., 2:3].clamp(min=0.1) + Kt[:2, 2]
+            uv = project(x, Kt, min_depth=0.1)
             # pixels over the focal length: an angle, so the weight does not depend on the resolution
             r2 = (((uv - kp2d[..., :2]) / f * 100.0) ** 2).sum(-1)
             l2d = (w2d * r2 / (r2 + 1.0)).sum() / nvis  # Geman-McClure at ~1/100 rad
@@ -396,47 +316,6 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
     return dict(est_body_pose=body_pose.astype(np.float32), est_root_orient=root.astype(np.float32),
                 est_trans=tr.astype(np.float32), est_betas=betas_t.numpy().astype(np.float32),
                 kp2d=kp.astype(np.float32), vis=okf)
-
-
-def lowpass_rotations(R: torch.Tensor, w: torch.Tensor, sigma_frames: float, outlier_deg: float = 60.0,
-                      iters: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
-    """Gaussian low-pass of a rotation sequence, robust to outlier frames.
-
-    Args:
-        R: ``(T, 3, 3)``; w: ``(T,)`` bool or weights (0 = no observation); sigma_frames: Gaussian sigma.
-    Returns:
-        the smoothed rotations ``(T, 3, 3)`` (weighted chordal mean of the neighbours, projected onto SO(3),
-        defined on every frame) and ``inlier (T,)``: frames within ``outlier_deg`` of the smoothed rotation
-        (an outlier gets no weight in the next of ``iters`` passes).
-    """
-    T = R.shape[0]
-    t = torch.arange(T, dtype=R.dtype)
-    G = torch.exp(-0.5 * ((t[:, None] - t[None]) / max(sigma_frames, 1e-3)) ** 2)
-    w0 = torch.as_tensor(w, dtype=R.dtype)
-    wk = w0.clone()
-    inlier = torch.ones(T, dtype=torch.bool)
-    R_s = R
-    for _ in range(max(1, iters)):
-        Mw = G * wk[None]
-        M = (Mw @ R.reshape(T, 9)) / Mw.sum(-1, keepdim=True).clamp(min=1e-9)
-        U, _, Vh = torch.linalg.svd(M.reshape(T, 3, 3))
-        d = torch.sign(torch.linalg.det(U @ Vh))
-        U = torch.cat([U[..., :2], U[..., 2:] * d[:, None, None]], -1)
-        R_s = U @ Vh
-        cos = (((R_s * R).sum((-1, -2)) - 1) / 2).clamp(-1, 1)
-        inlier = torch.rad2deg(torch.arccos(cos)) <= outlier_deg
-        wk = w0 * inlier
-    return R_s, inlier | (w0 <= 0)
-
-
-def _fill_rot(R: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
-    """Rotations of the nearest visible frame for frames that are not visible."""
-    if not bool(vis.any()):
-        return torch.eye(3, dtype=R.dtype).expand_as(R).clone()
-    idx = torch.nonzero(vis).squeeze(-1)
-    t = torch.arange(R.shape[0])
-    nearest = idx[(t[:, None] - idx[None]).abs().argmin(-1)]
-    return R[nearest]
 
 
 def fit_scene(tracks: TrackSet, body: BodyModel, K: np.ndarray, name: str, cfg: Mapping[str, Any] | None = None,

@@ -1,0 +1,157 @@
+"""Stage 5, step 2: the starting point of the fit from a :class:`~glamr.optim.prepare.SceneBatch`.
+
+The trajectory prior psi_hat (the predictor's, every person placed in the world of the most visible one; or
+the static-camera trajectory), the cameras (Eq. 1, or one static level camera), and the observed start where
+the scene carries a measured camera motion (``cam_rel``).
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+import torch
+
+from ..config.optim import MethodConfig, OptimConfig
+from ..geometry import (
+    compose,
+    ego_to_global,
+    global_to_ego,
+    interpolate_linear,
+    make_transform,
+    matrix_to_aa,
+    aa_to_matrix,
+    rotation_between,
+    slerp_fill,
+)
+from ..scenes.record import SceneRecord
+from .camera_init import chain_cameras, implied_cameras, init_cameras, placement_to_reference, pose_matrix
+from .fitter import FitInputs
+from .prepare import SceneBatch
+
+__all__ = ["initialise", "static_camera", "observed_psi"]
+
+
+def static_camera(b: SceneBatch) -> torch.Tensor:
+    """One level camera-to-world ``(4, 4)``: gravity from the people's estimated up axes, ground under their feet.
+
+    The camera's rotation brings the mean estimated body-up direction (camera frame) onto world z; its
+    height puts the median lowest joint of the visible people on z = 0. Yaw and ground position are free
+    (the evaluation protocols remove them).
+    """
+    seen = [k for k in range(b.num_people) if bool(b.vis[k].any())]
+    if not seen:
+        return torch.eye(4)
+    up = torch.cat([b.c_R[k][b.vis[k]][:, :, 1] for k in seen]).mean(0)  # body y axis in camera coordinates
+    up = up / up.norm().clamp(min=1e-9)
+    R = rotation_between(up, torch.tensor([0.0, 0.0, 1.0]))
+    lows = []
+    for k in seen:
+        v = b.vis[k]
+        joints_c = torch.einsum("tij,tkj->tki", b.c_R[k][v], b.body_joints[k][v]) + b.c_pelvis[k][v][:, None]
+        lows.append((joints_c @ R.T)[..., 2].amin(-1))
+    return make_transform(R, torch.tensor([0.0, 0.0, -float(torch.cat(lows).median())]))
+
+
+def _camera_trajectory(b: SceneBatch, k: int, C: torch.Tensor) -> torch.Tensor:
+    """Person ``k``'s egocentric trajectory ``(T_k, 10)`` from the camera-frame estimate through the fixed
+    camera ``C`` (c2w), interpolated over frames where the person is not visible."""
+    f = b.frames(k)
+    vis = b.vis[k, f]
+    R_w = C[:3, :3] @ b.c_R[k, f]
+    pelvis_w = b.c_pelvis[k, f] @ C[:3, :3].T + C[:3, 3]
+    aa = matrix_to_aa(R_w)
+    aa = slerp_fill(aa[None, :, None, :], vis[None])[0, :, 0] if bool(vis.any()) else aa
+    pelvis_w = interpolate_linear(pelvis_w, vis)
+    return global_to_ego(pelvis_w - b.j0[k], aa_to_matrix(aa))
+
+
+def _place(b: SceneBatch, psi_list: list[torch.Tensor]) -> list[torch.Tensor]:
+    """Every person's egocentric trajectory ``(T_k, 10)`` in the world of the most visible person (yaw + xy)."""
+    frames = [b.frames(k) for k in range(b.num_people)]
+    cams, globs = [], []
+    for k, psi in enumerate(psi_list):
+        trans, R = ego_to_global(psi)
+        f = frames[k]
+        cams.append(implied_cameras(pose_matrix(R, trans + b.j0[k]), pose_matrix(b.c_R[k, f], b.c_pelvis[k, f])))
+        globs.append((trans, R))
+    ref = int(np.argmax([int(b.vis[k].sum()) for k in range(b.num_people)]))
+    F_ref = frames[ref]
+    out = []
+    for k, psi in enumerate(psi_list):
+        if k == ref:
+            out.append(psi)
+            continue
+        # compare on the global frame axis, over the union of the two tracks' frames
+        fk = frames[k]
+        lo, hi = int(min(F_ref[0], fk[0])), int(max(F_ref[-1], fk[-1]))
+        n = hi - lo + 1
+        eye = torch.eye(4).expand(n, 4, 4).clone()
+        C_ref, C_p = eye.clone(), eye.clone()
+        v_ref = torch.zeros(n, dtype=torch.bool)
+        v_p = torch.zeros(n, dtype=torch.bool)
+        C_ref[F_ref - lo], v_ref[F_ref - lo] = cams[ref], b.vis[ref, F_ref]
+        C_p[fk - lo], v_p[fk - lo] = cams[k], b.vis[k, fk]
+        A = placement_to_reference(C_p, v_p, C_ref, v_ref)
+        trans, R = globs[k]
+        pelvis = trans + b.j0[k]
+        out.append(global_to_ego(pelvis @ A[:3, :3].T + A[:3, 3] - b.j0[k], A[:3, :3] @ R))
+    return out
+
+
+def _padded_psi(b: SceneBatch, psi_list: list[torch.Tensor]) -> torch.Tensor:
+    P, F = b.exists.shape
+    psi = torch.zeros(P, F, 10)
+    psi[..., 4], psi[..., 7] = 1.0, 1.0  # identity rotation in 6D where a person does not exist
+    for k, ps in enumerate(psi_list):
+        psi[k, b.frames(k)] = ps.to(psi.dtype)
+    return psi
+
+
+def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Tensor:
+    """Egocentric trajectories ``(P, F, 10)`` that follow the people as the cameras ``T_c2w`` see them.
+
+    ``x`` holds ``c_R``, ``c_pelvis``, ``j0``, ``vis`` and the prior ``psi`` (``(P, F, ...)``). On a visible
+    frame whose previous frame is visible too, the step (and the height and tilt) is the one of the
+    camera-frame estimate placed by that frame's camera; elsewhere (the first frame, gaps, the frame after a
+    gap) it is the prior's. The starting point when the cameras come from measured motion: the predictor's
+    trajectory can be metres and tens of degrees off those cameras, further than the trajectory offsets
+    move in a few hundred steps.
+    """
+    P_w = compose(T_c2w[None], pose_matrix(x["c_R"], x["c_pelvis"]))  # (P, F, 4, 4)
+    trans = P_w[..., :3, 3] - x["j0"][:, None]
+    psi_obs = global_to_ego(trans, P_w[..., :3, :3])
+    vis = x["vis"]
+    use = vis.clone()
+    use[:, 1:] &= vis[:, :-1]
+    use[:, 0] = False
+    return torch.where(use[..., None], psi_obs, x["psi"])
+
+
+def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: OptimConfig) -> FitInputs:
+    """The :class:`FitInputs` of ``b``: trajectory prior, starting cameras, and the observed start."""
+    F = b.exists.shape[1]
+    C_static = static_camera(b)
+    if method.trajectory == "predictor":
+        psi_list = _place(b, [b.psi_pred[k, b.frames(k)] for k in range(b.num_people)])
+    else:
+        psi_list = [_camera_trajectory(b, k, C_static) for k in range(b.num_people)]
+    psi = _padded_psi(b, psi_list)
+    if method.camera == "static":
+        T_c2w = C_static.expand(F, 4, 4).clone()
+    else:
+        trans0, R0 = ego_to_global(psi)
+        P_g = pose_matrix(R0, trans0 + b.j0[:, None])
+        P_c = pose_matrix(b.c_R, b.c_pelvis)
+        T_c2w = init_cameras(implied_cameras(P_g, P_c), b.vis, gaps=optim.camera_gaps if method.optimize else "copy")
+    cam_rel = cam_rel_w = psi_init = None
+    if scene.cam_rel is not None and method.camera != "static" and float(np.max(scene.cam_rel_w, initial=0)) > 0:
+        cam_rel = torch.as_tensor(scene.cam_rel, dtype=torch.float32)
+        cam_rel_w = torch.as_tensor(scene.cam_rel_w, dtype=torch.float32)
+        if method.optimize:  # start from the measured motion, anchored where someone is first seen
+            seen = b.vis.any(0).nonzero()
+            anchor = int(seen[0]) if len(seen) else 0
+            T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
+            psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, psi=psi), T_c2w)
+    return FitInputs(K=torch.as_tensor(scene.K, dtype=torch.float32), exists=b.exists, vis=b.vis, psi_hat=psi,
+                     body_joints=b.body_joints, j0=b.j0, kp2d=b.kp2d, est_c_pelvis=b.c_pelvis, est_c_R=b.c_R,
+                     T_c2w_init=T_c2w, cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init)

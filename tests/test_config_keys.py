@@ -1,0 +1,231 @@
+"""Every key of conf/optim, conf/method, conf/estimator, conf/debug, conf/callbacks and conf/experiment, composed
+through the real config with a non-default value, its effect on what the code does asserted (the model
+group's keys: tests/test_models_*.py and the model-key test below)."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import hydra
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from conftest import REPO, TINY_INFILLER, TINY_TRAJ, compose
+
+# a tiny scene: two people, two to three seconds, a short schedule
+BASE = ["dataset.num_sequences=1", "dataset.seconds=[2.0,3.0]", "dataset.people=[2,2]", "optim=fast",
+        "optim.stages.warmup.iters=5", "optim.stages.main.iters=10", "progress=false"]
+
+
+def _config(tmp, ckpts, extra=()):
+    return compose("optimize", [f"infiller_ckpt={ckpts[0]}", f"traj_pred_ckpt={ckpts[1]}", *BASE, *extra],
+                   output_dir=tmp)
+
+
+def _run(cfg, people_together=True):
+    from glamr.body import build_body_model
+    from glamr.optim.pipeline import Networks, optimize_from_config
+    from glamr.optimize import load_network
+    from glamr.scenes.datasets import load_dataset
+
+    sc = load_dataset(cfg.dataset, cfg.body, None)[0]
+    F = sc.num_frames
+    for p in sc.persons:  # nobody visible on the middle frames: the camera-gap rule has something to do
+        p.vis[(p.frames > F // 3) & (p.frames < F // 3 + 8)] = False
+    if not people_together:  # person 1 never visible with person 0
+        seen0 = set(sc.persons[0].frames[sc.persons[0].vis].tolist())
+        p1 = sc.persons[1]
+        p1.vis[np.isin(p1.frames, list(seen0))] = False
+    nets = Networks(build_body_model(cfg.body), load_network(cfg, "infiller_ckpt"), load_network(cfg, "traj_pred_ckpt"))
+    res, info = optimize_from_config(sc, nets, cfg, "glamr")
+    return res, info
+
+
+@pytest.fixture(scope="module")
+def baseline(tmp_path_factory, tiny_ckpts):
+    tmp = tmp_path_factory.mktemp("keys")
+    return tmp, {True: _run(_config(tmp, tiny_ckpts))[0], False: _run(_config(tmp, tiny_ckpts), False)[0]}
+
+
+def _differs(a, b) -> bool:
+    return not (np.array_equal(a.joints, b.joints, equal_nan=True) and np.array_equal(a.T_w2c, b.T_w2c))
+
+
+@pytest.mark.parametrize("override,together", [
+    ("optim.psi_weights=[30.0,100.0,10000.0,50.0,10000.0]", True),
+    ("optim.psi_step_scale=[0.5,0.5,1.0,0.2,1.0]", True),
+    ("optim.place_step_scale=0.1", True),
+    ("optim.robust_sigma=5.0", True),
+    ("optim.traj_rot_weight=10.0", True),
+    ("optim.traj_depth_weight=0.1", True),
+    ("optim.camera_gaps=copy", True),
+    ("optim.pose_smooth_sigma=0.0", True),
+    ("optim.root_smooth_sigma=0.0", True),
+    ("optim.observed_root_fade=null", True),
+    ("optim.observed_root_sigma=3.0", True),
+    ("optim.stages.main.lr=0.01", True),
+    ("optim.stages.main.iters=3", True),
+    ("optim.stages.main.vars=[camera]", True),
+    ("optim.stages.warmup.solo_vars=null", False),
+    ("optim.stages.main.weights.l2d=0.0", True),
+    ("optim.stages.main.weights.traj=0.0", True),
+    ("optim.stages.main.weights.reg=0.0", True),
+    ("optim.stages.main.weights.cam=0.0", True),
+    ("methods.glamr.infill=slerp", True),
+    ("methods.glamr.trajectory=camera", True),
+    ("methods.glamr.camera=static", True),
+    ("methods.glamr.optimize=false", True),
+])
+def test_an_optim_or_method_key_changes_the_result(baseline, tiny_ckpts, override, together):
+    tmp, base = baseline
+    res, _ = _run(_config(tmp, tiny_ckpts, [override]), together)
+    assert _differs(res, base[together]), f"{override} changed nothing"
+
+
+@pytest.mark.parametrize("term", ["pen", "vo"])
+def test_the_penetration_and_camera_motion_weights_change_the_fit(term):
+    """pen and vo act only with overlapping people / a measured camera motion: on the fitter's tiny inputs."""
+    from glamr.config.optim import optim_config
+    from glamr.geometry import invert
+    from glamr.optim import GlobalFitter
+    from test_optimize import tiny_inputs
+
+    def fit(extra):
+        optim = optim_config(compose("optimize", ["optim=fast", *extra]).optim)
+        x = tiny_inputs(P=2, F=20)  # random joints of two people at one place: their bodies overlap
+        if term == "vo":
+            T = x.T_c2w_init.clone()
+            T[:, 0, 3] = torch.arange(20) * 0.05  # the measured camera moves sideways
+            x = dataclasses.replace(x, cam_rel=invert(T[1:]) @ T[:-1], cam_rel_w=torch.ones(19))
+        return GlobalFitter(x, optim, progress=False).run(optim.stages)
+
+    on, off = fit([]), fit([f"optim.stages.warmup.weights.{term}=0", f"optim.stages.main.weights.{term}=0"])
+    assert max(on.losses["main"][term]) > 0 and max(off.losses["main"][term]) == 0
+    assert not torch.equal(on.joints, off.joints)
+
+
+def test_optim_variants_override_only_what_they_change():
+    from glamr.config.optim import optim_config
+
+    default = optim_config(compose("optimize", []).optim)
+    for f in sorted((REPO / "conf" / "optim").glob("*.yaml")):
+        o = optim_config(compose("optimize", [f"optim={f.stem}"]).optim)
+        assert o.name == f.stem and list(o.stages) == ["warmup", "main"]
+        written = OmegaConf.load(f)
+        for name, st in o.stages.items():
+            given = written.get("stages", {}).get(name, {})
+            for key in ("lr", "iters", "vars"):
+                want = given[key] if key in given else getattr(default.stages[name], key)
+                assert getattr(st, key) == (list(want) if key == "vars" else want)
+            for term, w in dataclasses.asdict(st.weights).items():
+                want = given.get("weights", {}).get(term, getattr(default.stages[name].weights, term))
+                assert w == want
+    paper = optim_config(compose("optimize", ["optim=paper"]).optim)
+    assert dataclasses.astuple(paper.stages["main"].weights) == (1.0, 1e5, 100.0, 1e4, 1e5, 0.0)
+    assert paper.stages["warmup"].solo_vars is None
+
+
+@pytest.mark.parametrize("key", ["depth_drift_std", "depth_drift_time", "depth_noise_std", "lateral_noise_std",
+                                 "root_noise_deg", "pose_noise_deg", "betas_noise_std", "kp_noise_px",
+                                 "kp_conf_min", "kp_drop_prob", "bbox_noise_px"])
+def test_an_estimator_key_changes_the_estimates(tmp_path, key):
+    from glamr.scenes.datasets import load_dataset
+
+    small = ["dataset.num_sequences=1", "dataset.seconds=[2.0,2.0]", "dataset.people=[1,1]"]
+    cfg0 = compose("optimize", small, output_dir=tmp_path / "a")
+    value = {"kp_conf_min": 0.9, "kp_drop_prob": 0.5, "depth_drift_time": 0.5}.get(key, 0.0)
+    if float(cfg0.dataset.estimator[key]) == value:
+        value = 0.3
+    cfg1 = compose("optimize", [*small, f"dataset.estimator.{key}={value}"], output_dir=tmp_path / "b")
+    p0 = load_dataset(cfg0.dataset, cfg0.body, None)[0].persons[0]
+    p1 = load_dataset(cfg1.dataset, cfg1.body, None)[0].persons[0]
+    fields = ("est_trans", "est_root_orient", "est_body_pose", "est_betas", "kp2d", "bbox")
+    assert any(not np.array_equal(getattr(p0, f), getattr(p1, f), equal_nan=True) for f in fields)
+
+
+def test_estimator_presets_order_the_noise(tmp_path):
+    from glamr.scenes.datasets import load_dataset
+
+    small = ["dataset.num_sequences=1", "dataset.seconds=[3.0,3.0]", "dataset.people=[1,1]"]
+    err = {}
+    for name in ("clean", "realistic", "hard"):
+        cfg = compose("optimize", [*small, f"estimator@dataset.estimator={name}"], output_dir=tmp_path / name)
+        p = load_dataset(cfg.dataset, cfg.body, None)[0].persons[0]
+        v = p.vis
+        err[name] = float(np.abs(p.est_body_pose[v] - p.gt_body_pose[v]).mean())
+    assert err["clean"] < 1e-6 < err["realistic"] < err["hard"]
+
+
+@pytest.mark.parametrize("debug,check", [
+    ("fast_dev_run", lambda t: t.fast_dev_run is True or t.fast_dev_run == 1),
+    ("limit", lambda t: (t.limit_train_batches, t.limit_val_batches, t.max_epochs) == (4, 2, 2)),
+    ("overfit", lambda t: (t.overfit_batches, t.max_epochs) == (4, 50)),
+])
+def test_debug_presets_reach_the_trainer(cfg_factory, debug, check):
+    from glamr.train import instantiate_list
+
+    cfg = cfg_factory("train", ["model=traj_pred", f"debug={debug}", "trainer=cpu"])
+    trainer = hydra.utils.instantiate(cfg.trainer, logger=False, callbacks=instantiate_list(cfg.get("callbacks")),
+                                      enable_progress_bar=False)
+    assert check(trainer)
+    if debug == "fast_dev_run":
+        assert cfg.logger is None and not any(type(c).__name__ == "LearningRateMonitor" for c in trainer.callbacks)
+
+
+def test_callbacks_none_builds_no_callback(cfg_factory):
+    from glamr.train import instantiate_list
+
+    assert {type(c).__name__ for c in instantiate_list(cfg_factory("train", ["model=infiller"]).callbacks)} == {
+        "ModelCheckpoint", "LearningRateMonitor"}
+    assert instantiate_list(cfg_factory("train", ["model=infiller", "callbacks=none"]).get("callbacks")) == []
+
+
+def _flat(node, prefix=""):
+    for k, v in node.items():
+        if k == "defaults":
+            continue
+        if isinstance(v, dict):
+            yield from _flat(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+@pytest.mark.parametrize("path", sorted((REPO / "conf" / "experiment").glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_experiment_composes_applies_its_keys_and_builds(cfg_factory, path: Path):
+    cfg = cfg_factory("train", [f"experiment={path.stem}"])
+    written = OmegaConf.to_container(OmegaConf.load(path))
+    for key, value in _flat(written):
+        assert OmegaConf.select(cfg, key) == value, key
+    model = hydra.utils.instantiate(cfg.model, _recursive_=False)
+    for key, value in _flat(written.get("model", {}).get("net", {})):
+        assert model.hparams.net[key] == value
+
+
+@pytest.mark.parametrize("override", ["model.torso_aug_deg=15.0", "model.arm_aug_deg=60.0", "model.arm_aug_prob=1.0",
+                                      "model.pose_noise_deg=20.0"])
+def test_a_trajectory_augmentation_key_changes_the_training_poses(cfg_factory, override):
+    from glamr.body import JOINT_INDEX
+
+    def augmented(extra):
+        cfg = cfg_factory("train", ["model=traj_pred", *[f"model.net.{k}={v}" for k, v in TINY_TRAJ.items()
+                                                         if not isinstance(v, list)], *extra])
+        model = hydra.utils.instantiate(cfg.model, _recursive_=False)
+        torch.manual_seed(0)
+        return model.augment_pose(torch.zeros(8, 10, 23, 3))
+
+    base, other = augmented([]), augmented([override])
+    assert not torch.equal(base, other)
+    if override.startswith("model.torso"):
+        torso = [JOINT_INDEX[j] - 1 for j in ("spine1", "spine2", "spine3", "neck", "head")]
+        assert base[:, :, torso].abs().max() < other[:, :, torso].abs().max()
+
+
+def test_tiny_network_sizes_reach_the_modules(cfg_factory):
+    for model, net in (("infiller", TINY_INFILLER), ("traj_pred", TINY_TRAJ)):
+        ov = [f"model.net.{k}={v}" for k, v in net.items()]
+        big = hydra.utils.instantiate(cfg_factory("train", [f"model={model}"]).model, _recursive_=False)
+        small = hydra.utils.instantiate(cfg_factory("train", [f"model={model}", *ov]).model, _recursive_=False)
+        count = lambda m: sum(p.numel() for p in m.net.parameters())  # noqa: E731
+        assert count(small) < count(big) / 10
