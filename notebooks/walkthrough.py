@@ -78,7 +78,7 @@ def make_config(name: str, overrides: list[str]):
 
 # %%
 scene_overrides = ["dataset.num_sequences=1", "dataset.seconds=[4.0,4.0]", "dataset.people=[2,2]",
-                   "optim=fast", "optim.stages.0.iters=10", "optim.stages.1.iters=25"] if TINY else \
+                   "optim=fast", "optim.stages.warmup.iters=10", "optim.stages.main.iters=25"] if TINY else \
                   ["dataset.num_sequences=1", "dataset.seconds=[20.0,20.0]", "dataset.people=[3,3]", "optim=default"]
 ocfg = make_config("optimize", scene_overrides)
 
