@@ -447,3 +447,27 @@ def test_only_a_tracks_first_frame_steps_like_a_position():
     first = f.psi_scale[..., 0] == 1.0
     assert first[0].nonzero().flatten().tolist() == [3] and first[1].nonzero().flatten().tolist() == [0]
     assert float(f.psi_scale[0, 11, 0]) == pytest.approx(0.05) and float(f.psi_scale[0, 3, 3]) == 1.0
+
+
+def test_optimize_from_python_with_the_composed_config_is_the_cli_result(tmp_path, tiny_ckpts):
+    """``optimize_from_config`` with only the composed config gives exactly what ``python optimize.py`` wrote."""
+    from glamr.body import build_body_model
+    from glamr.optim.pipeline import Networks, optimize_from_config
+    from glamr.optimize import load_network
+    from glamr.scenes.datasets import load_dataset
+
+    ov = [f"infiller_ckpt={tiny_ckpts[0]}", f"traj_pred_ckpt={tiny_ckpts[1]}", "optim=fast", "progress=false",
+          "dataset.num_sequences=1", "dataset.seconds=[3.0,4.0]", "dataset.people=[2,2]", "run=[glamr]",
+          "evaluate=false", f"results_dir={tmp_path}/results"]
+    paths = [f"paths.output_dir={tmp_path}", f"paths.log_dir={tmp_path}", f"paths.cache_dir={tmp_path}/cache"]
+    r = subprocess.run([sys.executable, "optimize.py", *ov, *paths, f"hydra.run.dir={tmp_path}/hydra"], cwd=REPO,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    cfg = compose("optimize", ov, output_dir=tmp_path)
+    sc = load_dataset(cfg.dataset, cfg.body, None)[0]
+    nets = Networks(build_body_model(cfg.body), load_network(cfg, "infiller_ckpt"), load_network(cfg, "traj_pred_ckpt"))
+    res, _ = optimize_from_config(sc, nets, cfg, "glamr")
+    cli = load_result(tmp_path / "results" / "glamr" / f"{sc.name}.npz", sc)
+    for key in ("joints", "trans", "root_orient", "body_pose", "betas", "T_w2c"):
+        assert np.array_equal(getattr(res, key), getattr(cli, key), equal_nan=True), key
+    assert len(cli.meta["losses"]["main"]["total"]) == 50  # optim=fast: the CLI ran the fit
