@@ -74,7 +74,7 @@ def make_config(name: str, overrides: list[str]):
 
 # %%
 scene_overrides = ["dataset.num_sequences=1", "dataset.seconds=[4.0,4.0]", "dataset.people=[2,2]",
-                   "optim=fast", "optim.stages.0.iters=10", "optim.stages.1.iters=25"] if TINY else \
+                   "optim=fast", "optim.stages.warmup.iters=10", "optim.stages.main.iters=25"] if TINY else \
                   ["dataset.num_sequences=1", "dataset.seconds=[20.0,20.0]", "dataset.people=[3,3]", "optim=default"]
 ocfg = make_config("optimize", scene_overrides)
 
@@ -179,17 +179,14 @@ if occ.any():
 
 # %%
 from glamr.eval.results import save_result
-from glamr.optim.pipeline import fit_settings, method_table, optimize_scene
+from glamr.optim.pipeline import Networks, optimize_from_config
 
-methods = method_table(ocfg.methods)
 run = ["glamr", "no_opt", "cam_only"]
-stages, fit_kwargs, scene_kwargs = fit_settings(ocfg.optim)
+networks = Networks(body=body, infiller=infiller, traj_pred=traj_pred)
 results_dir = OUT / "results"
 results, infos = {}, {}
 for name in run:
-    res, info = optimize_scene(scene, body, methods[name], stages, infiller, traj_pred, fit_kwargs,
-                               min_visible=int(ocfg.min_visible_frames), seed=SEED, progress=False,
-                               **scene_kwargs)
+    res, info = optimize_from_config(scene, networks, ocfg, name, progress=False)
     save_result(results_dir / name / f"{scene.name}.npz", res)
     results[name], infos[name] = res, info
     print(f"{name:9s} {info['seconds']['total']:6.1f} s")
