@@ -178,6 +178,19 @@ def _capture_fps(cfg: Any, stream_fps: float) -> float:
     return fps
 
 
+def _check_intrinsics(cfg: Any) -> None:
+    """``fov_deg`` and ``focal`` as a camera can have them (one line naming the key otherwise)."""
+    fov = float(cfg.fov_deg)
+    if not (math.isfinite(fov) and 0.0 < fov < 180.0):
+        raise UserError(f"fov_deg={cfg.fov_deg}: the camera's field of view along the longer image side, in degrees "
+                        f"strictly between 0 and 180 (e.g. 60), or give focal=<pixels>")
+    if cfg.focal is not None:
+        focal = float(cfg.focal)
+        if not (math.isfinite(focal) and focal > 0.0):
+            raise UserError(f"focal={cfg.focal}: the focal length in pixels must be positive (e.g. 1000), or null "
+                            f"to use fov_deg")
+
+
 def run_video(video_path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[str, Any]:
     """Run every stage on one video; returns the summary (also written to ``<out_dir>/summary.json``).
     ``video_path`` is taken literally (any characters); ``overrides`` are conf/video.yaml settings."""
@@ -200,12 +213,13 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     from .detect import require_video_extra
 
     t_start = time.perf_counter()
+    _check_intrinsics(cfg)
     require_video_extra()
 
     from ..body import build_body_model
     from ..eval.results import load_result, save_result
-    from ..geometry import intrinsics_from_image_size
     from ..config.optim import method_config, optim_config
+    from ..geometry import intrinsics_from_image_size
     from ..geometry.ground import align_scene_ground
     from ..optim.pipeline import Networks, optimize_from_config
     from ..scenes.record import load_scene, save_scene
