@@ -103,3 +103,18 @@ def test_amass_datamodule_with_bad_files(cfg_factory, tmp_path, caplog):
     for split in ("train", "val", "test"):
         batch = next(iter(getattr(dm, f"{split}_dataloader")()))
         assert all(torch.isfinite(v).all() for v in batch.values() if v.is_floating_point())
+
+
+def test_a_partial_source_config_takes_the_schema_defaults():
+    """A source config that leaves keys out (a data=mix member, a library call) gets the typed schema's
+    values, the same as the composed config, never a second set of defaults."""
+    from glamr.config.data import AMASSDataConfig, BVHDataConfig, SyntheticDataConfig
+    from glamr.data.sources import _get
+
+    assert _get({"source": "synthetic"}, "num_sequences") == SyntheticDataConfig.num_sequences == 256
+    assert _get({"source": "synthetic", "num_sequences": 8}, "num_sequences") == 8
+    assert _get({"source": "amass"}, "up_axis") == AMASSDataConfig.up_axis == "z"
+    assert _get({"source": "amass"}, "test_subsets") == ["Transitions", "SSM", "HumanEva"]
+    assert _get({"source": "bvh"}, "up_axis") == BVHDataConfig.up_axis == "y"
+    assert _get({"source": "bvh"}, "root") is None  # a required key without a value
+    assert _get({"source": "bvh", "fps_override": None}, "fps_override", 5) is None  # given as null: kept

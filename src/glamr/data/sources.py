@@ -8,6 +8,7 @@ first reason. :func:`check_data_config` validates the settings and data paths be
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -19,9 +20,9 @@ from tqdm.auto import tqdm
 
 from ..config import to_plain as _plain
 from ..utils.errors import MissingFileError, UserError
-from .amass import AMASS_TEST_SUBSETS, BadFile, amass_split, find_amass_files, read_amass_npz, stable_fraction
+from .amass import BadFile, amass_split, find_amass_files, read_amass_npz, stable_fraction
 from .record import MotionSequence
-from .resample import CANONICAL_FPS, resample_sequence, split_finite, torch_threads
+from .resample import resample_sequence, split_finite, torch_threads
 
 log = logging.getLogger(__name__)
 
@@ -60,10 +61,30 @@ class LoadReport:
         self.skipped.append((str(path), f"{key}: {why}" if key else why))
 
 
-def _get(cfg: Any, key: str, default: Any = None) -> Any:
-    if hasattr(cfg, "get"):
-        return cfg.get(key, default)
-    return getattr(cfg, key, default)
+_NO_DEFAULT = object()
+
+
+def _schema_default(source: Any, key: str) -> Any:
+    """The typed schema's default of ``key`` for a ``data.source`` (None where the schema has no such key)."""
+    from ..config.data import AMASSDataConfig, BVHDataConfig, DataConfig, MixDataConfig, SyntheticDataConfig
+
+    schema = {"synthetic": SyntheticDataConfig, "amass": AMASSDataConfig, "bvh": BVHDataConfig,
+              "mix": MixDataConfig}.get(str(source), DataConfig)
+    f = schema.__dataclass_fields__.get(key)
+    if f is None:
+        return None
+    value = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+    return None if value == "???" else value
+
+
+def _get(cfg: Any, key: str, default: Any = _NO_DEFAULT) -> Any:
+    """``cfg[key]``; a key the config (e.g. a ``data=mix`` member) leaves out takes the schema's default."""
+    present = key in cfg if hasattr(cfg, "keys") else hasattr(cfg, key)
+    if present:
+        return cfg[key] if hasattr(cfg, "keys") else getattr(cfg, key)
+    if default is not _NO_DEFAULT:
+        return default
+    return _schema_default(_get(cfg, "source", "synthetic") if key != "source" else "synthetic", key)
 
 
 def _root(cfg: Any, what: str, key: str = "data.root") -> Path:
@@ -93,10 +114,10 @@ def check_data_config(cfg: Any, prefix: str = "data") -> None:
 
         try:
             check_fps_override(_plain(_get(cfg, "fps_override")))
-            check_joint_map(_plain(_get(cfg, "joint_map", "auto")))
-            if _get(cfg, "unit_scale", "auto") not in (None, "auto"):
+            check_joint_map(_plain(_get(cfg, "joint_map")))
+            if _get(cfg, "unit_scale") not in (None, "auto"):
                 unit_scale_of(_get(cfg, "unit_scale"), None)
-            if _get(cfg, "up_axis", "y") not in ("y", "z"):
+            if _get(cfg, "up_axis") not in ("y", "z"):
                 raise UserError(f"data.up_axis={_get(cfg, 'up_axis')!r}: choose y or z")
         except UserError as e:
             raise UserError(str(e).replace("data.", f"{prefix}.", 1)) from None
@@ -167,17 +188,17 @@ def load_source(cfg: Any, body: torch.nn.Module, report: LoadReport | None = Non
 def _load_synthetic(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: bool) -> dict[str, list]:
     from .synthetic import generate_motion
 
-    n = int(_get(cfg, "num_sequences", 64))
-    frames = _get(cfg, "num_frames", 300)
+    n = int(_get(cfg, "num_sequences"))
+    frames = _get(cfg, "num_frames")
     frames = int(frames) if isinstance(frames, (int, float, str)) else tuple(int(x) for x in frames)
-    seed = int(_get(cfg, "seed", 0))
-    n_test = math.ceil(float(_get(cfg, "test_fraction", 0.1)) * n)
-    n_val = math.ceil(float(_get(cfg, "val_fraction", 0.1)) * n)
+    seed = int(_get(cfg, "seed"))
+    n_test = math.ceil(float(_get(cfg, "test_fraction")) * n)
+    n_val = math.ceil(float(_get(cfg, "val_fraction")) * n)
     n_train = max(n - n_val - n_test, 1)
     seqs = []
     for i in tqdm(range(n_train + n_val + n_test), desc="synthetic", disable=not progress, leave=False):
         seqs += generate_motion(1, frames, seed=seed, body=body, start_index=i)
-    fps = float(_get(cfg, "target_fps", CANONICAL_FPS))
+    fps = float(_get(cfg, "target_fps"))
     seqs = [resample_sequence(s, fps) for s in seqs]
     return {"train": seqs[:n_train], "val": seqs[n_train:n_train + n_val], "test": seqs[n_train + n_val:]}
 
@@ -188,11 +209,11 @@ def _load_amass(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: b
     report.files = len(files)
     if not files:
         raise UserError(f"{root}: no .npz file found: set data.root=... to a folder of AMASS .npz files")
-    test_subsets = list(_get(cfg, "test_subsets", AMASS_TEST_SUBSETS) or [])
-    val_subsets = list(_get(cfg, "val_subsets", []) or [])
-    val_fraction = float(_get(cfg, "val_fraction", 0.05))
-    fps = float(_get(cfg, "target_fps", CANONICAL_FPS))
-    up_axis = str(_get(cfg, "up_axis", "z"))
+    test_subsets = list(_get(cfg, "test_subsets") or [])
+    val_subsets = list(_get(cfg, "val_subsets") or [])
+    val_fraction = float(_get(cfg, "val_fraction"))
+    fps = float(_get(cfg, "target_fps"))
+    up_axis = str(_get(cfg, "up_axis"))
     out: dict[str, list[MotionSequence]] = {s: [] for s in SPLITS}
     for path in tqdm(files, desc="amass", disable=not progress, leave=False):
         rel = path.relative_to(root)
@@ -226,13 +247,13 @@ def _load_bvh(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: boo
     report.files = len(files)
     if not files:
         raise UserError(f"{root}: no .bvh file found: set data.root=... to a folder of .bvh files")
-    fps = float(_get(cfg, "target_fps", CANONICAL_FPS))
+    fps = float(_get(cfg, "target_fps"))
     seqs = []
     for path in tqdm(files, desc="bvh", disable=not progress, leave=False):
         name = path.relative_to(root).with_suffix("").as_posix()
         try:
-            seq = load_bvh(path, body, joint_map=_plain(_get(cfg, "joint_map", "auto")),
-                           unit_scale=_get(cfg, "unit_scale", "auto"), up_axis=str(_get(cfg, "up_axis", "y")),
+            seq = load_bvh(path, body, joint_map=_plain(_get(cfg, "joint_map")),
+                           unit_scale=_get(cfg, "unit_scale"), up_axis=str(_get(cfg, "up_axis")),
                            fps_override=_plain(_get(cfg, "fps_override")), name=name)
         except (ValueError, OSError, UnicodeError) as e:
             report.skip(path, "", str(e).replace(f"{path}: ", ""))
@@ -241,8 +262,8 @@ def _load_bvh(cfg: Any, body: torch.nn.Module, report: LoadReport, progress: boo
             report.drop(path, seq.meta["dropped_frames"], "non-finite channel values")
         for piece in split_finite(seq):
             seqs.append(resample_sequence(piece, fps))
-    assign = _holdout(sorted({s.name.split("#")[0] for s in seqs}), {"test": float(_get(cfg, "test_fraction", 0.1)),
-                                               "val": float(_get(cfg, "val_fraction", 0.1))})
+    assign = _holdout(sorted({s.name.split("#")[0] for s in seqs}), {"test": float(_get(cfg, "test_fraction")),
+                                               "val": float(_get(cfg, "val_fraction"))})
     out: dict[str, list[MotionSequence]] = {s: [] for s in SPLITS}
     for s in seqs:
         out[assign.get(s.name.split("#")[0], "train")].append(s)
