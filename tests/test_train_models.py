@@ -34,7 +34,7 @@ def _overrides(model: str, extra: list[str] | None = None) -> list[str]:
     return [f"model={model}", f"data.window={window}", *TINY[model], *DATA, *(extra or [])]
 
 
-@pytest.mark.parametrize("experiment", ["infiller_cpu", "infiller_paper", "traj_pred_cpu", "traj_pred_paper"])
+@pytest.mark.parametrize("experiment", sorted(p.stem for p in (REPO / "conf" / "experiment").glob("*.yaml")))
 def test_experiments_compose_and_build(cfg_factory, experiment):
     cfg = cfg_factory("train", [f"experiment={experiment}"])
     paper = experiment.endswith("_paper")

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..body import SMPL_JOINT_NAMES, SMPL_PARENTS, BodyModel
 from ..eval.results import ResultRecord
+from ..geometry.camera import project_np
 from ..scenes.record import SceneRecord
 from ..utils.io import atomic_path, write_text_atomic
 
@@ -166,8 +167,7 @@ def project_result(result: ResultRecord, K: np.ndarray) -> tuple[np.ndarray, np.
     T = np.asarray(result.T_w2c, np.float64)
     cam = np.einsum("fij,pfkj->pfki", T[:, :3, :3], J) + T[None, :, None, :3, 3]
     z = cam[..., 2]
-    uv = cam[..., :2] / np.clip(z, 1e-3, None)[..., None] * np.array([K[0, 0], K[1, 1]]) + K[:2, 2]
-    return uv.astype(np.float32), z.astype(np.float32)
+    return project_np(cam, np.asarray(K, np.float64)).astype(np.float32), z.astype(np.float32)
 
 
 def reprojection_errors(scene: SceneRecord, result: ResultRecord) -> dict[str, Any]:
@@ -304,7 +304,7 @@ def render_overlay(frames: Any, scene: SceneRecord, result: ResultRecord, path: 
     # head-top label anchor: the head joint 0.25 m up (world z)
     top = np.asarray(result.joints, np.float64)[:, :, 15] + np.array([0.0, 0.0, 0.25])
     cam_top = np.einsum("fij,pfj->pfi", T_w2c[:, :3, :3], top) + T_w2c[None, :, :3, 3]
-    uv_top = cam_top[..., :2] / np.clip(cam_top[..., 2:], 1e-3, None) * np.array([K[0, 0], K[1, 1]]) + K[:2, 2]
+    uv_top = project_np(cam_top, np.asarray(K, np.float64))
     try:
         with VideoWriter(path, scene.fps if fps is None else fps) as w:
             for f, frame in enumerate(tqdm(frames, total=F, desc="overlay video", disable=not progress,
