@@ -295,3 +295,16 @@ def test_scene_cache_keeps_names_from_data_inside_its_folder(tmp_path, scenes_an
     assert sorted(p.name for p in folder.glob("*.npz")) == [f"{safe_name('../../escaped')}.npz"]
     assert not list(tmp_path.rglob("escaped.npz"))
     assert [sc.name for sc in datasets.load_dataset(cfg.dataset, cfg.body, None)] == ["../../escaped"]
+
+
+@pytest.mark.parametrize("dataset", ["3dpw", "dynamic_h36m"])
+def test_a_missing_dataset_folder_is_named_before_any_network_is_loaded(tmp_path, dataset):
+    from glamr.optimize import optimize
+    from glamr.utils.errors import MissingFileError
+
+    cfg = compose("optimize", [f"dataset={dataset}", f"dataset.root={tmp_path}/nowhere",
+                               f"infiller_ckpt={tmp_path}/none.ckpt", f"traj_pred_ckpt={tmp_path}/none.ckpt",
+                               f"paths.cache_dir={tmp_path}/cache"], output_dir=tmp_path)
+    with pytest.raises(MissingFileError) as e:
+        optimize(cfg)
+    assert e.value.key == "dataset.root" and "nowhere" in str(e.value)

@@ -70,11 +70,12 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
     from .config.optim import optim_config
     from .eval.results import save_result, with_safe_names
     from .optim.pipeline import Networks, optimize_from_config
-    from .scenes.datasets import load_dataset
+    from .scenes.datasets import check_dataset, load_dataset
     from .utils.claim import Claims
 
     torch.manual_seed(int(cfg.seed))
     methods = selected_methods(cfg)
+    check_dataset(cfg.dataset, cfg.body, cfg.get("data"))  # a missing data folder is named before any loading
     needs_infiller = any(m.infill == "model" for m in methods.values())
     needs_pred = any(m.trajectory == "predictor" for m in methods.values())
     infiller = load_network(cfg, "infiller_ckpt") if needs_infiller else None

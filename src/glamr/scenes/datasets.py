@@ -93,6 +93,32 @@ def _check_values(cfg: DictConfig) -> None:
         raise UserError(f"dataset.image_size={list(size)}: set [width, height] in pixels, both positive")
 
 
+def _scene_folder(cfg: DictConfig, body_cfg: Any, data_cfg: Any) -> Path:
+    """Where the dataset's scene files are cached (one folder per dataset, split and settings)."""
+    key = dataset_key(cfg, body_cfg, data_cfg)
+    return Path(cfg.cache_dir) / "scenes" / f"{cfg.name}-{cfg.get('split', 'test')}-{key}"
+
+
+def check_dataset(cfg_dataset: Any, body_cfg: Any = None, data_cfg: Any = None) -> None:
+    """The dataset's settings and, for a real dataset not converted yet, its folder: one line naming the key
+    (run before networks or bodies are built)."""
+    cfg = _as_config(cfg_dataset)
+    if cfg.get("scene_dir"):
+        return
+    _check_values(cfg)
+    if cfg.name not in ("3dpw", "h36m", "dynamic_h36m"):
+        return
+    if (_scene_folder(cfg, body_cfg, data_cfg) / "index.json").is_file():
+        return  # converted before: the scene files are used
+    root = cfg.get("root")
+    if root in (None, "", "???") or not Path(str(root)).expanduser().is_dir():
+        if cfg.name == "3dpw":
+            from .pw3d import DOWNLOAD
+        else:
+            from .h36m import DOWNLOAD
+        raise MissingFileError(root, "dataset.root", DOWNLOAD)
+
+
 def _build(cfg: DictConfig, body_cfg: Any, data_cfg: Any, motion_fn: MotionFn | None) -> list[SceneRecord]:
     from ..body import build_body_model
 
@@ -126,7 +152,7 @@ def prepare_scenes(
         return d
     _check_values(cfg)
     key = dataset_key(cfg, body_cfg, data_cfg)
-    out = Path(cfg.cache_dir) / "scenes" / f"{cfg.name}-{cfg.get('split', 'test')}-{key}"
+    out = _scene_folder(cfg, body_cfg, data_cfg)
     index = out / "index.json"
     if index.is_file() and not force:
         return out
