@@ -45,7 +45,13 @@ def test_demo_is_a_hydra_app_help_and_cfg_do_not_train(tmp_path):
 
 def test_help_does_not_offer_schema_nodes(tmp_path):
     r = run("optimize.py", "--help", tmp_path=tmp_path)
-    assert r.returncode == 0 and "body: skeleton, smpl" in r.stdout and "dataset: 3dpw, dynamic_h36m" in r.stdout
+    assert r.returncode == 0
+    listing = r.stdout.split("== Configuration groups ==", 1)[1].split("== Config ==", 1)[0]
+    groups = dict(ln.split(": ", 1) for ln in listing.splitlines() if ": " in ln)
+    # every config file of the group is offered, the schema nodes registered beside them are not
+    for group in ("body", "dataset"):
+        files = sorted(p.stem for p in (REPO / "conf" / group).glob("*.yaml"))
+        assert groups[group].split(", ") == files, (group, groups[group])
     assert "_schema" not in r.stdout
 
 
