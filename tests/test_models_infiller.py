@@ -94,7 +94,8 @@ def test_eval_step_metrics(model):
         m.reset()
     model._eval_step(_batch(), 0, "val", model.val_metrics)
     vals = {k: float(m.compute()) for k, m in model.val_metrics.items()}
-    assert set(vals) == {"recon", "sample", "slerp", "hold"}
+    assert set(vals) == {"recon", "sample", "single", "slerp", "hold"}
+    assert vals["sample"] <= vals["single"] + 1e-6  # best-of-3 includes the single sample
     assert all(math.isfinite(v) and v > 0 for v in vals.values())
 
 
@@ -112,3 +113,95 @@ def test_baselines():
     h = hold_infill(pose, vis)
     assert torch.equal(h[0, 2], pose[0, 1]) and torch.equal(h[0, 5], pose[0, 4]) and torch.equal(h[0, 0], pose[0, 1])
     assert torch.equal(slerp_infill(pose, torch.zeros(1, 6, dtype=torch.bool)), torch.zeros_like(pose))
+
+
+# -- residual structure, free bits, KL annealing ------------------------------------------------------------
+def _residual(**kw):
+    torch.manual_seed(0)
+    return InfillerModule(body={"name": "skeleton"}, net={**TINY, "residual": True}, window=20, **kw).eval()
+
+
+def test_untrained_residual_infiller_is_slerp():
+    m = _residual()
+    b = _batch(B=2, T=20)
+    b["pad_mask"][:] = True
+    vis = torch.ones(2, 20, dtype=torch.bool)
+    vis[0, 3:11] = False
+    vis[1, 12:19] = False  # a gap ending one frame before the window's end
+    b["vis_mask"] = vis
+    want = slerp_infill(b["body_pose"], vis)
+    for s in range(2):
+        out = infill(m, b["body_pose"][s], vis[s], num_samples=3, seed=1)
+        occ = ~vis[s]
+        assert torch.allclose(out[:, occ], want[s, occ].expand(3, -1, -1, -1), atol=1e-5)
+        assert torch.equal(out[:, vis[s]], b["body_pose"][s, vis[s]].expand(3, -1, -1, -1))  # visible kept
+    # and the network's own decode (every frame, 6D) is the slerp baseline
+    cond, _ = m.batch_cond(b)
+    y = m.net.sample(cond, 2, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(y, aa_to_rot6d(want).flatten(-2).repeat(2, 1, 1), atol=1e-5)
+
+
+def test_residual_infiller_learns_a_correction():
+    m = _residual()
+    cond, target = m.batch_cond(_batch())
+    m.train()
+    out = m.net(cond, target)
+    out.loss.backward()
+    last = m.net.dec_out.net[-1]
+    assert last.weight.grad.abs().sum() > 0  # the zero-initialised correction layer is trained
+    m.zero_grad()
+
+
+def test_free_bits_raise_the_kl_term():
+    from glamr.models.cvae import DiagGaussian
+
+    m = _residual(kl_free_bits=0.5)
+    q = DiagGaussian(torch.tensor([[0.1, 2.0, 0.0]]), torch.zeros(1, 3))
+    p = DiagGaussian(torch.zeros(1, 3), torch.zeros(1, 3))
+    pen, kl = m.net.kl_penalty(q, p)
+    per_dim = torch.tensor([0.005, 2.0, 0.0])  # 0.5 * mu^2
+    assert torch.allclose(kl, per_dim.sum())
+    assert torch.allclose(pen, per_dim.clamp(min=0.5).sum())  # 0.5 + 2.0 + 0.5
+    m.net.free_bits = 0.0
+    pen0, _ = m.net.kl_penalty(q, p)
+    assert torch.allclose(pen0, kl)
+
+
+def test_kl_annealing_scales_the_kl_weight():
+    m = _residual(kl_anneal_steps=10, kl_weight=0.5)
+    assert [m.kl_scale(s) for s in (0, 5, 10, 20)] == [0.0, 0.5, 1.0, 1.0]
+    assert _residual().kl_scale(0) == 1.0
+    cond, target = m.batch_cond(_batch())
+    m.train()
+    torch.manual_seed(3)
+    m.net.kl_scale = m.kl_scale(0)
+    l0 = m.net(cond, target)
+    torch.manual_seed(3)
+    m.net.kl_scale = m.kl_scale(5)
+    l5 = m.net(cond, target)
+    assert torch.allclose(l0.loss, l0.terms["recon"])  # no KL term at step 0
+    assert torch.allclose(l5.loss, l5.terms["recon"] + 0.25 * l5.terms["kl"], atol=1e-6)
+
+
+def test_infiller_config_keys_compose(cfg_factory):
+    from hydra.utils import instantiate
+
+    cfg = cfg_factory("train", ["experiment=infiller_cpu", "model.net.d_model=16", "model.net.nhead=2",
+                                "model.net.ff_dim=32", "model.net.mlp_hidden=[32,16]", "model.net.latent_dim=8"])
+    assert cfg.model.net.residual is True and cfg.model.kl_free_bits == 0.0 and cfg.model.kl_anneal_steps == 0
+    cfg = cfg_factory("train", ["experiment=infiller_cpu", "model.net.d_model=16", "model.net.nhead=2",
+                                "model.net.ff_dim=32", "model.net.mlp_hidden=[32,16]", "model.net.latent_dim=8",
+                                "model.net.residual=false", "model.kl_free_bits=0.25", "model.kl_anneal_steps=7"])
+    m = instantiate(cfg.model, _recursive_=False)
+    assert m.net.residual is False and m.net.free_bits == 0.25 and m.kl_scale(7) == 1.0 and m.kl_scale(0) == 0.0
+    # the direct network does not start at slerp (its last layer is not zero)
+    assert m.net.dec_out.net[-1].weight.abs().sum() > 0
+
+
+def test_checkpoint_structure_mismatch_is_one_line():
+    from glamr.utils.errors import UserError
+
+    m = _residual()
+    with pytest.raises(UserError, match="model.net.residual=false"):
+        m.on_load_checkpoint({"hyper_parameters": {"net": dict(TINY)}})
+    m.on_load_checkpoint({"hyper_parameters": {"net": {**TINY, "residual": True}}})

@@ -18,11 +18,16 @@ net:
   dropout: 0.1
   mlp_hidden: [512, 256]
   latent_dim: 128
+  # decode a correction on top of the slerp of the visible frames (false: the pose itself, the paper's)
+  residual: true
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true
   lr: 1.0e-3
 kl_weight: 1.0e-3
+# KL nats per latent dimension left unpenalised, and steps of linear KL-weight warm-up (0: none)
+kl_free_bits: 0.0
+kl_anneal_steps: 0
 # best-of-N sample error in validation / test
 num_samples: 5
 monitor: val/sample_pa_mpjpe

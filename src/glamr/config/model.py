@@ -26,6 +26,9 @@ class InfillerNetConfig:
     dropout: float = 0.1
     mlp_hidden: list[int] = field(default_factory=lambda: [512, 256])
     latent_dim: int = 128
+    # True: decode a correction added (in 6D) to the slerp of the visible frames, zero at initialisation;
+    # False: decode the pose itself (the paper's network)
+    residual: bool = True
 
 
 @dataclass
@@ -39,6 +42,10 @@ class InfillerConfig:
     net: InfillerNetConfig = field(default_factory=InfillerNetConfig)
     optimizer: AdamConfig = field(default_factory=AdamConfig)
     kl_weight: float = 1e-3
+    # nats per latent dimension of batch-mean KL(q || p) left unpenalised (0: the plain KL term)
+    kl_free_bits: float = 0.0
+    # training steps over which the KL weight rises linearly from 0 to kl_weight (0: constant)
+    kl_anneal_steps: int = 0
     num_samples: int = 5  # N of the best-of-N sample error
     monitor: str = "val/sample_pa_mpjpe"
     # columns of a multirun's summary table (glamr.utils.sweep)

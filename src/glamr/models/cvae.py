@@ -8,7 +8,10 @@ three networks on its own data:
 - ``decode(z, cond) -> prediction``
 
 plus ``reconstruction_loss(pred, target, cond) -> (loss, terms)``. The base class gives the training
-forward pass (posterior z, loss = reconstruction + kl_weight * KL(q || p)) and sampling from the prior.
+forward pass (posterior z, loss = reconstruction + kl_weight * kl_scale * KL(q || p)) and sampling from the
+prior. ``free_bits`` (nats per latent dimension) leaves that much of each dimension's batch-mean KL
+unpenalised (Kingma et al. 2016), so the posterior can carry information the prior cannot predict;
+``kl_scale`` (1 unless the training loop anneals it) multiplies the KL weight.
 ``cond`` / ``target`` are whatever the subclass wants (usually dicts of tensors).
 """
 from __future__ import annotations
@@ -44,9 +47,13 @@ class DiagGaussian:
 
     def kl(self, other: "DiagGaussian") -> torch.Tensor:
         """KL(self || other) summed over Z -> ``(B,)``."""
+        return self.kl_per_dim(other).sum(-1)
+
+    def kl_per_dim(self, other: "DiagGaussian") -> torch.Tensor:
+        """KL(self || other) of each latent dimension -> ``(B, Z)``."""
         var_ratio = torch.exp(self.logvar - other.logvar)
         diff = (self.mu - other.mu) ** 2 * torch.exp(-other.logvar)
-        return 0.5 * (var_ratio + diff - 1.0 - self.logvar + other.logvar).sum(-1)
+        return 0.5 * (var_ratio + diff - 1.0 - self.logvar + other.logvar)
 
     def expand(self, num_samples: int) -> "DiagGaussian":
         """Repeat each batch row ``num_samples`` times (sample-major: row ``s * B + b``)."""
@@ -84,10 +91,20 @@ class CVAEOutput:
 class CVAE(nn.Module):
     """Base CVAE: training pass with the posterior, sampling with the prior."""
 
-    def __init__(self, latent_dim: int, kl_weight: float = 1e-3) -> None:
+    def __init__(self, latent_dim: int, kl_weight: float = 1e-3, free_bits: float = 0.0) -> None:
         super().__init__()
+        if free_bits < 0:
+            raise ValueError(f"free_bits={free_bits}: must be >= 0 (nats per latent dimension)")
         self.latent_dim = latent_dim
         self.kl_weight = kl_weight
+        self.free_bits = float(free_bits)
+        self.kl_scale = 1.0  # factor on kl_weight; a training loop may anneal it from 0 to 1
+
+    def kl_penalty(self, q: DiagGaussian, p: DiagGaussian) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(penalised KL, KL)``: the batch-mean KL(q || p) summed over Z, and the same with each dimension's
+        batch mean raised to at least ``free_bits`` (its gradient is zero below that)."""
+        per_dim = q.kl_per_dim(p).mean(0)
+        return per_dim.clamp(min=self.free_bits).sum(), per_dim.sum()
 
     # -- to implement -------------------------------------------------------------------------------
     def prior(self, cond: Any) -> DiagGaussian:  # pragma: no cover - interface
@@ -112,13 +129,14 @@ class CVAE(nn.Module):
 
     # -- provided ----------------------------------------------------------------------------------
     def forward(self, cond: Any, target: Any) -> CVAEOutput:
-        """Training pass: z ~ q(z | target, cond) (reparameterised), loss = recon + kl_weight * KL(q || p)."""
+        """Training pass: z ~ q(z | target, cond) (reparameterised),
+        loss = recon + kl_weight * kl_scale * max(KL(q || p), free bits) (see :meth:`kl_penalty`)."""
         q = self.posterior(cond, target)
         p = self.prior(cond)
         pred = self.decode(q.rsample(), cond)
         recon, terms = self.reconstruction_loss(pred, target, cond)
-        kl = q.kl(p).mean()
-        loss = recon + self.kl_weight * kl
+        kl_pen, kl = self.kl_penalty(q, p)
+        loss = recon + self.kl_weight * self.kl_scale * kl_pen
         terms = {**terms, "recon": recon.detach(), "kl": kl.detach()}
         return CVAEOutput(pred, q, p, loss, terms)
 

@@ -7,6 +7,10 @@ Layers: :class:`InfillerNet` is the CVAE (prior, posterior, decoder, loss; an ``
 Data conventions: body pose in 6D ``(B, T, 23, 6)`` (``glamr.geometry.matrix_to_rot6d``), root orientation
 excluded; ``vis (B, T)`` True = visible, ``pad (B, T)`` True = real frame (real frames form a prefix);
 ``time (B, T)`` frame indices (the networks use them relative to the window's first frame).
+
+Structure (``net.residual``): ``True`` decodes a correction added, in 6D, to the slerp of the visible frames
+(:func:`glamr.models.baselines.slerp_infill`; the correction's last layer starts at zero, so an untrained
+network is slerp); ``False`` decodes the pose itself (the paper's network).
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ from torch import nn
 
 from ..body import build_body_model
 from ..config import to_plain as _plain
+from ..utils.errors import UserError
 from ..geometry import aa_to_rot6d, rot6d_to_aa, rot6d_to_matrix
 from .baselines import hold_infill, slerp_infill
 from .components import MLP, QueryTransformer, TimeEncoding, TransformerStack
@@ -42,13 +47,15 @@ class InfillerNet(CVAE):
     """CVAE over body-pose windows.
 
     ``cond``: dict ``pose (B, T, 138)`` 6D pose with invisible frames zeroed, ``vis (B, T)``, ``time (B, T)``,
-    ``pad (B, T)``; ``target``: GT 6D pose ``(B, T, 138)``; the decoder returns the full pose ``(B, T, 138)``.
+    ``pad (B, T)``; ``target``: GT 6D pose ``(B, T, 138)``; the decoder returns the full pose ``(B, T, 138)``
+    (``residual``: slerp of the visible frames + the decoded correction).
     """
 
     def __init__(self, d_model: int = 256, nhead: int = 8, num_layers: int = 2, ff_dim: int = 512,
                  dropout: float = 0.1, mlp_hidden: tuple[int, ...] = (512, 256), latent_dim: int = 128,
-                 kl_weight: float = 1e-3) -> None:
-        super().__init__(latent_dim, kl_weight)
+                 residual: bool = True, kl_weight: float = 1e-3, free_bits: float = 0.0) -> None:
+        super().__init__(latent_dim, kl_weight, free_bits)
+        self.residual = bool(residual)
         stack = dict(d_model=d_model, nhead=nhead, num_layers=num_layers, ff_dim=ff_dim, dropout=dropout)
         self.time_enc = TimeEncoding(d_model)
         # prior p(z | visible motion): token MLP -> transformer -> two learnable query tokens -> (mu, logvar)
@@ -65,6 +72,9 @@ class InfillerNet(CVAE):
         self.dec_in = MLP(POSE_DIM + 1 + latent_dim, mlp_hidden, d_model)
         self.dec_enc = TransformerStack(**stack)
         self.dec_out = MLP(d_model, mlp_hidden, POSE_DIM)
+        if self.residual:  # the correction starts at zero: the untrained network is the slerp baseline
+            nn.init.zeros_(self.dec_out.net[-1].weight)
+            nn.init.zeros_(self.dec_out.net[-1].bias)
 
     def _cond_tokens(self, cond: dict[str, torch.Tensor]) -> torch.Tensor:
         return torch.cat([cond["pose"], cond["vis"].to(cond["pose"].dtype)[..., None]], dim=-1)
@@ -89,7 +99,8 @@ class InfillerNet(CVAE):
         tok = self._cond_tokens(cond)
         zt = z[:, None, :].expand(-1, tok.shape[1], -1)
         x = self.dec_in(torch.cat([tok, zt], dim=-1)) + self.time_enc(_relative_time(cond["time"]))
-        return self.dec_out(self.dec_enc(x, cond.get("pad")))
+        out = self.dec_out(self.dec_enc(x, cond.get("pad")))
+        return slerp_base(cond) + out if self.residual else out
 
     def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor, cond: dict[str, torch.Tensor]
                             ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -98,6 +109,17 @@ class InfillerNet(CVAE):
         pad = cond.get("pad")
         w = torch.ones_like(se) if pad is None else pad.to(se.dtype)
         return (se * w).sum() / w.sum().clamp(min=1.0), {}
+
+
+def slerp_base(cond: dict[str, torch.Tensor]) -> torch.Tensor:
+    """6D slerp ``(B, T, 138)`` of a condition's visible frames (visible frames: their pose)."""
+    pose, vis = cond["pose"], cond["vis"]
+    B, T = pose.shape[:2]
+    ident = aa_to_rot6d(pose.new_zeros(NUM_POSE_JOINTS, 3)).reshape(POSE_DIM)
+    p6 = torch.where(vis[..., None], pose, ident)  # invisible frames hold zeros, not a rotation
+    aa = rot6d_to_aa(p6.reshape(B, T, NUM_POSE_JOINTS, 6))
+    base = aa_to_rot6d(slerp_infill(aa, vis)).reshape(B, T, POSE_DIM)
+    return torch.where(vis[..., None], pose, base)
 
 
 def make_cond(pose6d: torch.Tensor, vis: torch.Tensor, time: torch.Tensor | None = None,
@@ -130,23 +152,40 @@ class InfillerModule(CVAEModule):
 
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 50,
                  default_window: int = 50, context_frac: float = 0.2, lookahead_frac: float = 0.2,
-                 optimizer: dict | None = None, kl_weight: float = 1e-3, num_samples: int = 5,
-                 monitor: str = "val/sample_pa_mpjpe",
+                 optimizer: dict | None = None, kl_weight: float = 1e-3, kl_free_bits: float = 0.0,
+                 kl_anneal_steps: int = 0, num_samples: int = 5, monitor: str = "val/sample_pa_mpjpe",
                  sweep_metrics: list[str] | None = None) -> None:
         super().__init__()
         body = _plain(body)
-        net = _plain(net) or {}
+        # a net without ``residual`` (a checkpoint written before the key) is the direct network
+        net = {"residual": False, **(_plain(net) or {})}
         sweep_metrics = list(_plain(sweep_metrics) or [])
         optimizer = _plain(optimizer) or {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
         self.save_hyperparameters()
         self.body = build_body_model(body)
         for p in self.body.parameters():
             p.requires_grad_(False)
-        self.net = InfillerNet(**net, kl_weight=kl_weight)
+        self.net = InfillerNet(**net, kl_weight=kl_weight, free_bits=kl_free_bits)
         self.context, self.lookahead = split_context(window, context_frac, lookahead_frac)
-        self.metric_names = ("recon", "sample", "slerp", "hold")
+        self.metric_names = ("recon", "sample", "single", "slerp", "hold")
         self.val_metrics = nn.ModuleDict({k: WeightedMean() for k in self.metric_names})
         self.test_metrics = nn.ModuleDict({k: WeightedMean() for k in self.metric_names})
+
+    def kl_scale(self, step: int) -> float:
+        """KL weight factor at training step ``step``: linear from 0 to 1 over ``kl_anneal_steps`` (1 if 0)."""
+        n = int(self.hparams.kl_anneal_steps)
+        return 1.0 if n <= 0 else min(1.0, step / n)
+
+    def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
+        self.net.kl_scale = self.kl_scale(self.global_step)
+        self.log("train/kl_scale", self.net.kl_scale, batch_size=1)
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        saved = (checkpoint.get("hyper_parameters") or {}).get("net") or {}
+        if bool(saved.get("residual", False)) != self.net.residual:
+            raise UserError(f"the checkpoint's infiller has net.residual={bool(saved.get('residual', False))}, "
+                            f"this config model.net.residual={self.net.residual}: set "
+                            f"model.net.residual={str(bool(saved.get('residual', False))).lower()}")
 
     # -- batches ---------------------------------------------------------------------------------
     @staticmethod
@@ -186,6 +225,7 @@ class InfillerModule(CVAEModule):
         errs = {
             "recon": seq_err(self.net.reconstruct(cond, target)),
             "sample": seq_err(samples).min(0).values,
+            "single": seq_err(samples[:1])[0],
             "slerp": seq_err(aa_to_rot6d(slerp_infill(aa, vis_real)).flatten(-2)),
             "hold": seq_err(aa_to_rot6d(hold_infill(aa, vis_real)).flatten(-2)),
         }
@@ -207,6 +247,7 @@ class InfillerModule(CVAEModule):
 def format_table(rows: dict[str, float], num_samples: int) -> str:
     """The infiller's evaluation table (PA-MPJPE in mm on occluded frames)."""
     names = {"recon": "CVAE reconstruction (posterior z)", "sample": f"CVAE best-of-{num_samples} (prior z)",
+             "single": "CVAE one sample (prior z)",
              "slerp": "baseline: slerp interpolation", "hold": "baseline: hold last visible"}
     lines = ["PA-MPJPE on occluded frames (mm)", "-" * 48]
     lines += [f"{names[k]:<38}{v:10.1f}" for k, v in rows.items()]
