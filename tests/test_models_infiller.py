@@ -191,9 +191,11 @@ def test_infiller_config_keys_compose(cfg_factory):
     assert cfg.model.net.residual is True and cfg.model.kl_free_bits == 0.0 and cfg.model.kl_anneal_steps == 0
     cfg = cfg_factory("train", ["experiment=infiller_cpu", "model.net.d_model=16", "model.net.nhead=2",
                                 "model.net.ff_dim=32", "model.net.mlp_hidden=[32,16]", "model.net.latent_dim=8",
-                                "model.net.residual=false", "model.kl_free_bits=0.25", "model.kl_anneal_steps=7"])
+                                "model.net.residual=false", "model.kl_free_bits=0.25", "model.kl_anneal_steps=7",
+                                "model.joint_loss_weight=3.0"])
     m = instantiate(cfg.model, _recursive_=False)
     assert m.net.residual is False and m.net.free_bits == 0.25 and m.kl_scale(7) == 1.0 and m.kl_scale(0) == 0.0
+    assert m.net.joint_weight == 3.0
     # the direct network does not start at slerp (its last layer is not zero)
     assert m.net.dec_out.net[-1].weight.abs().sum() > 0
 
@@ -205,3 +207,17 @@ def test_checkpoint_structure_mismatch_is_one_line():
     with pytest.raises(UserError, match="model.net.residual=false"):
         m.on_load_checkpoint({"hyper_parameters": {"net": dict(TINY)}})
     m.on_load_checkpoint({"hyper_parameters": {"net": {**TINY, "residual": True}}})
+
+
+def test_joint_loss_weight_adds_the_joint_error():
+    m = _residual(joint_loss_weight=2.0)
+    b = _batch()
+    cond, target = m.batch_cond(b)
+    pred = target + 0.1
+    loss, terms = m.net.reconstruction_loss(pred, target, cond)
+    w = cond["pad"].float()
+    se6 = (((pred - target) ** 2).mean(-1) * w).sum() / w.sum()
+    sj = ((m.joints(pred, b["betas"]) - m.joints(target, b["betas"])) ** 2).sum(-1).mean(-1)
+    joint = (sj * w).sum() / w.sum()
+    assert joint > 0 and torch.allclose(terms["joint"], joint) and torch.allclose(loss, se6 + 2.0 * joint)
+    assert torch.allclose(_residual().net.reconstruction_loss(pred, target, cond)[0], se6)

@@ -46,6 +46,8 @@ class InfillerConfig:
     kl_free_bits: float = 0.0
     # training steps over which the KL weight rises linearly from 0 to kl_weight (0: constant)
     kl_anneal_steps: int = 0
+    # weight of the mean squared joint-position error (m^2, body-model joints) added to the 6D pose MSE
+    joint_loss_weight: float = 0.0
     num_samples: int = 5  # N of the best-of-N sample error
     monitor: str = "val/sample_pa_mpjpe"
     # columns of a multirun's summary table (glamr.utils.sweep)

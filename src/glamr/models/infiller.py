@@ -53,9 +53,13 @@ class InfillerNet(CVAE):
 
     def __init__(self, d_model: int = 256, nhead: int = 8, num_layers: int = 2, ff_dim: int = 512,
                  dropout: float = 0.1, mlp_hidden: tuple[int, ...] = (512, 256), latent_dim: int = 128,
-                 residual: bool = True, kl_weight: float = 1e-3, free_bits: float = 0.0) -> None:
+                 residual: bool = True, kl_weight: float = 1e-3, free_bits: float = 0.0,
+                 joint_weight: float = 0.0) -> None:
         super().__init__(latent_dim, kl_weight, free_bits)
         self.residual = bool(residual)
+        self.joint_weight = float(joint_weight)
+        # (pose6d (..., T, 138), betas) -> joints (..., T, 24, 3); the module sets it (the body model)
+        self.joints_fn: Any = None
         stack = dict(d_model=d_model, nhead=nhead, num_layers=num_layers, ff_dim=ff_dim, dropout=dropout)
         self.time_enc = TimeEncoding(d_model)
         # prior p(z | visible motion): token MLP -> transformer -> two learnable query tokens -> (mu, logvar)
@@ -104,11 +108,19 @@ class InfillerNet(CVAE):
 
     def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor, cond: dict[str, torch.Tensor]
                             ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """MSE of the 6D pose over real frames."""
+        """MSE of the 6D pose over real frames, plus ``joint_weight`` x the mean squared joint-position error
+        (m^2, body model's joints with the condition's ``betas``) when ``joints_fn`` is set."""
         se = ((pred - target) ** 2).mean(-1)
         pad = cond.get("pad")
         w = torch.ones_like(se) if pad is None else pad.to(se.dtype)
-        return (se * w).sum() / w.sum().clamp(min=1.0), {}
+        n = w.sum().clamp(min=1.0)
+        loss = (se * w).sum() / n
+        if self.joint_weight <= 0 or self.joints_fn is None:
+            return loss, {}
+        betas = cond.get("betas")
+        sj = ((self.joints_fn(pred, betas) - self.joints_fn(target, betas)) ** 2).sum(-1).mean(-1)
+        joint = (sj * w).sum() / n
+        return loss + self.joint_weight * joint, {"joint": joint.detach()}
 
 
 def slerp_base(cond: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -153,7 +165,7 @@ class InfillerModule(CVAEModule):
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 50,
                  default_window: int = 50, context_frac: float = 0.2, lookahead_frac: float = 0.2,
                  optimizer: dict | None = None, kl_weight: float = 1e-3, kl_free_bits: float = 0.0,
-                 kl_anneal_steps: int = 0, num_samples: int = 5, monitor: str = "val/sample_pa_mpjpe",
+                 kl_anneal_steps: int = 0, joint_loss_weight: float = 0.0, num_samples: int = 5, monitor: str = "val/sample_pa_mpjpe",
                  sweep_metrics: list[str] | None = None) -> None:
         super().__init__()
         body = _plain(body)
@@ -165,7 +177,8 @@ class InfillerModule(CVAEModule):
         self.body = build_body_model(body)
         for p in self.body.parameters():
             p.requires_grad_(False)
-        self.net = InfillerNet(**net, kl_weight=kl_weight, free_bits=kl_free_bits)
+        self.net = InfillerNet(**net, kl_weight=kl_weight, free_bits=kl_free_bits, joint_weight=joint_loss_weight)
+        self.net.joints_fn = self.joints
         self.context, self.lookahead = split_context(window, context_frac, lookahead_frac)
         self.metric_names = ("recon", "sample", "single", "slerp", "hold")
         self.val_metrics = nn.ModuleDict({k: WeightedMean() for k in self.metric_names})
@@ -192,6 +205,8 @@ class InfillerModule(CVAEModule):
     def batch_cond(batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         pose = batch["body_pose_6d"].flatten(-2)
         cond = make_cond(pose, batch["vis_mask"], batch.get("time"), batch.get("pad_mask"))
+        if batch.get("betas") is not None:
+            cond["betas"] = batch["betas"]
         return cond, pose
 
     def joints(self, pose6d: torch.Tensor, betas: torch.Tensor | None) -> torch.Tensor:
