@@ -188,7 +188,8 @@ def test_infiller_config_keys_compose(cfg_factory):
 
     cfg = cfg_factory("train", ["experiment=infiller_cpu", "model.net.d_model=16", "model.net.nhead=2",
                                 "model.net.ff_dim=32", "model.net.mlp_hidden=[32,16]", "model.net.latent_dim=8"])
-    assert cfg.model.net.residual is True and cfg.model.kl_free_bits == 0.0 and cfg.model.kl_anneal_steps == 0
+    assert cfg.model.net.residual is True and cfg.model.kl_free_bits == 0.1 and cfg.model.kl_anneal_steps == 100
+    assert cfg.model.joint_loss_weight == 1.0
     cfg = cfg_factory("train", ["experiment=infiller_cpu", "model.net.d_model=16", "model.net.nhead=2",
                                 "model.net.ff_dim=32", "model.net.mlp_hidden=[32,16]", "model.net.latent_dim=8",
                                 "model.net.residual=false", "model.kl_free_bits=0.25", "model.kl_anneal_steps=7",

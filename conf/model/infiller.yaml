@@ -25,11 +25,12 @@ optimizer:
   _partial_: true
   lr: 1.0e-3
 kl_weight: 1.0e-3
-# KL nats per latent dimension left unpenalised, and steps of linear KL-weight warm-up (0: none)
-kl_free_bits: 0.0
-kl_anneal_steps: 0
+# KL nats per latent dimension left unpenalised, and steps of linear KL-weight
+# warm-up from 0 (0: none)
+kl_free_bits: 0.1
+kl_anneal_steps: 100
 # weight of the squared joint-position error (m^2) added to the 6D pose MSE in the loss
-joint_loss_weight: 0.0
+joint_loss_weight: 1.0
 # best-of-N sample error in validation / test
 num_samples: 5
 monitor: val/sample_pa_mpjpe

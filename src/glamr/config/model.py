@@ -43,11 +43,11 @@ class InfillerConfig:
     optimizer: AdamConfig = field(default_factory=AdamConfig)
     kl_weight: float = 1e-3
     # nats per latent dimension of batch-mean KL(q || p) left unpenalised (0: the plain KL term)
-    kl_free_bits: float = 0.0
+    kl_free_bits: float = 0.1
     # training steps over which the KL weight rises linearly from 0 to kl_weight (0: constant)
-    kl_anneal_steps: int = 0
+    kl_anneal_steps: int = 100
     # weight of the mean squared joint-position error (m^2, body-model joints) added to the 6D pose MSE
-    joint_loss_weight: float = 0.0
+    joint_loss_weight: float = 1.0
     num_samples: int = 5  # N of the best-of-N sample error
     monitor: str = "val/sample_pa_mpjpe"
     # columns of a multirun's summary table (glamr.utils.sweep)
