@@ -193,6 +193,12 @@ class InfillerModule(CVAEModule):
         self.net.kl_scale = self.kl_scale(self.global_step)
         self.log("train/kl_scale", self.net.kl_scale, batch_size=1)
 
+    def on_validation_epoch_start(self) -> None:  # evaluation losses use the full KL weight
+        self.net.kl_scale = 1.0
+
+    def on_test_epoch_start(self) -> None:
+        self.net.kl_scale = 1.0
+
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         saved = (checkpoint.get("hyper_parameters") or {}).get("net") or {}
         if bool(saved.get("residual", False)) != self.net.residual:
