@@ -229,3 +229,138 @@ def test_tiny_network_sizes_reach_the_modules(cfg_factory):
         small = hydra.utils.instantiate(cfg_factory("train", [f"model={model}", *ov]).model, _recursive_=False)
         count = lambda m: sum(p.numel() for p in m.net.parameters())  # noqa: E731
         assert count(small) < count(big) / 10
+
+
+# -- the model, data and estimator keys not covered above --------------------------------------------------------
+def _tiny_model(cfg_factory, model, extra=(), data=()):
+    net = TINY_INFILLER if model == "infiller" else TINY_TRAJ
+    ov = [f"model={model}", *[f"model.net.{k}={v}" for k, v in net.items()], *extra]
+    cfg = cfg_factory("train", [*ov, *data])
+    torch.manual_seed(0)
+    return cfg, hydra.utils.instantiate(cfg.model, _recursive_=False)
+
+
+@pytest.mark.parametrize("model", ["infiller", "traj_pred"])
+def test_optimizer_lr_reaches_the_param_groups(cfg_factory, model):
+    _, m = _tiny_model(cfg_factory, model, ["model.optimizer.lr=0.0123"])
+    opt = m.configure_optimizers()
+    assert [g["lr"] for g in opt.param_groups] == [0.0123]
+
+
+def test_net_dropout_reaches_every_dropout_module(cfg_factory):
+    _, base = _tiny_model(cfg_factory, "infiller")
+    _, m = _tiny_model(cfg_factory, "infiller", ["model.net.dropout=0.37"])
+    ps = {mod.p for mod in m.net.modules() if isinstance(mod, torch.nn.Dropout)}
+    assert ps == {0.37} and {mod.p for mod in base.net.modules() if isinstance(mod, torch.nn.Dropout)} == {0.1}
+
+
+def test_context_and_lookahead_fractions_set_the_window_split(cfg_factory):
+    _, base = _tiny_model(cfg_factory, "infiller", data=["data.window=40"])
+    _, m = _tiny_model(cfg_factory, "infiller", ["model.context_frac=0.25", "model.lookahead_frac=0.1"],
+                       data=["data.window=40"])
+    assert (base.context, base.lookahead) == (8, 8)
+    assert (m.context, m.lookahead) == (10, 4)
+
+
+def test_kl_weight_scales_the_kl_term_of_the_loss(cfg_factory):
+    from test_models_infiller import _batch
+
+    losses = {}
+    for w in (1e-3, 0.5):
+        _, m = _tiny_model(cfg_factory, "infiller", [f"model.kl_weight={w}"])
+        m.eval()
+        cond, target = m.batch_cond(_batch())
+        torch.manual_seed(1)
+        out = m.net(cond, target)
+        assert float(out.terms["kl"]) > 0
+        assert torch.allclose(out.loss, out.terms["recon"] + w * out.terms["kl"])
+        losses[w] = (out.loss, out.terms["kl"])
+    # same weights, same posterior sample: the losses differ by exactly the weight change times the KL
+    assert torch.allclose(losses[0.5][0] - losses[1e-3][0], (0.5 - 1e-3) * losses[0.5][1], atol=1e-5)
+
+
+def test_traj_pred_kl_weight_reaches_the_net(cfg_factory):
+    _, m = _tiny_model(cfg_factory, "traj_pred", ["model.kl_weight=0.25"])
+    assert m.net.kl_weight == 0.25
+
+
+@pytest.mark.parametrize("model", ["infiller", "traj_pred"])
+def test_monitor_is_the_checkpoint_metric_and_the_sweep_objective(cfg_factory, model, monkeypatch):
+    import glamr.train as train_mod
+    from glamr.train import instantiate_list
+
+    cfg = cfg_factory("train", [f"model={model}", "model.monitor=val/loss"])
+    ckpt = [c for c in instantiate_list(cfg.callbacks) if type(c).__name__ == "ModelCheckpoint"]
+    assert [c.monitor for c in ckpt] == ["val/loss"]
+    monkeypatch.setattr(train_mod, "train", lambda c: {"val/loss": 1.5, "val/pos_err": 2.0,
+                                                       "val/sample_pa_mpjpe": 3.0})
+    assert train_mod.run(cfg) == 1.5  # the value a sweeper minimises
+
+
+def test_sweep_metrics_are_the_summary_columns(cfg_factory, tmp_path):
+    import json
+
+    from glamr.utils.sweep import summarize_sweep
+
+    cfg = cfg_factory("train", ["model=infiller", "model.sweep_metrics=[test/kl,test/loss]"])
+    for j, w in enumerate((30, 50)):
+        job = tmp_path / "sweep" / str(j)
+        job.mkdir(parents=True)
+        OmegaConf.save(cfg, job / "config.yaml")
+        (job / "metrics.json").write_text(json.dumps({"metrics": {"test/kl": 0.5 + j, "test/loss": 2.0,
+                                                                  "test/sample_pa_mpjpe": 9.0},
+                                                      "overrides": [f"data.window={w}"]}))
+    table, _ = summarize_sweep(tmp_path / "sweep")
+    assert table.splitlines()[0] == "| job | data.window | test/kl | test/loss | status |"
+    assert "| 1 | 50 | 1.50 | 2.00 | ok |" in table
+
+
+def test_psi_offset_and_scale_set_the_trajectory_normalisation(cfg_factory):
+    off = [0.1, -0.1, 1.2, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    scale = [0.5] * 10
+    _, m = _tiny_model(cfg_factory, "traj_pred", [f"model.net.psi_offset={off}", f"model.net.psi_scale={scale}"])
+    assert torch.allclose(m.net.denormalize(torch.zeros(10)), torch.tensor(off))
+    assert torch.allclose(m.net.denormalize(torch.ones(10)) - m.net.denormalize(torch.zeros(10)),
+                          torch.tensor(scale))
+
+
+@pytest.mark.parametrize("override", ["model.net.joint_scale=0.5", "model.net.velocity_scale=0.5",
+                                      "model.net.input_velocity=false"])
+def test_a_trajectory_input_key_changes_the_features(cfg_factory, override):
+    g = torch.Generator().manual_seed(0)
+    joints, rest = torch.randn(2, 6, 24, 3, generator=g), torch.randn(2, 24, 3, generator=g)
+    _, base = _tiny_model(cfg_factory, "traj_pred")
+    _, m = _tiny_model(cfg_factory, "traj_pred", [override])
+    f0, f1 = base.net.features(joints, rest), m.net.features(joints, rest)
+    n = 24 * 3
+    if override.endswith("input_velocity=false"):
+        assert f0.shape[-1] == 2 * n and f1.shape[-1] == n and torch.equal(f1, f0[..., :n])
+    elif "joint_scale" in override:  # offsets from the rest pose / joint_scale: 0.2 -> 0.5
+        assert torch.allclose(f1[..., :n] * 0.5, f0[..., :n] * 0.2) and torch.equal(f1[..., n:], f0[..., n:])
+    else:  # velocities / velocity_scale: 0.05 -> 0.5
+        assert torch.allclose(f1[..., n:] * 0.5, f0[..., n:] * 0.05) and torch.equal(f1[..., :n], f0[..., :n])
+
+
+def test_target_fps_resamples_the_training_sequences(cfg_factory):
+    def lengths(extra):
+        cfg = cfg_factory("train", ["model=traj_pred", "data.num_sequences=3", "data.num_frames=60",
+                                    "data.window=10", *extra])
+        dm = hydra.utils.instantiate(cfg.data)
+        dm.setup()
+        return dm, dm.splits["train"]
+
+    dm30, a30 = lengths([])
+    dm15, a15 = lengths(["data.target_fps=15"])
+    assert dm15.source_cfg["target_fps"] == 15.0
+    assert a30.num_sequences == a15.num_sequences and set(a30.lengths.tolist()) == {60}
+    assert all(abs(n - 30) <= 1 for n in a15.lengths.tolist())  # two seconds at 15 fps
+
+
+def test_estimator_name_labels_the_simulated_estimates(cfg_factory):
+    from glamr.body import build_body_model
+    from glamr.scenes.builder import estimates_meta
+
+    cfg = compose("optimize", ["dataset=3dpw", "estimator@dataset.estimator=hard", "dataset.estimator.name=mine"])
+    assert cfg.dataset.estimates != "file"
+    meta = estimates_meta(cfg.dataset, build_body_model(cfg.body), "3dpw")
+    assert "mine noise" in meta["estimator"] and "mine noise" in meta["notes"][0]
