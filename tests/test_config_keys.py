@@ -1,9 +1,11 @@
-"""Every key of conf/optim, conf/method, conf/estimator, conf/debug, conf/callbacks and conf/experiment, composed
-through the real config with a non-default value, its effect on what the code does asserted (the model
-group's keys: tests/test_models_*.py and the model-key test below)."""
+"""Every key of conf/optim, conf/method, conf/estimator, conf/debug, conf/callbacks and conf/experiment, and the
+model keys (optimizer.lr, net sizes and dropout, context / lookahead fractions, kl_weight, monitor, sweep_metrics,
+the trajectory predictor's psi normalisation, input scales and augmentations) and data.target_fps, composed through
+the real config with a non-default value, its effect on what the code does asserted."""
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from pathlib import Path
 
 import hydra
@@ -254,6 +256,14 @@ def test_net_dropout_reaches_every_dropout_module(cfg_factory):
     assert ps == {0.37} and {mod.p for mod in base.net.modules() if isinstance(mod, torch.nn.Dropout)} == {0.1}
 
 
+@pytest.mark.parametrize("model", ["infiller", "traj_pred"])
+def test_default_window_is_the_data_window_unless_data_window_is_set(cfg_factory, model):
+    cfg, m = _tiny_model(cfg_factory, model, ["model.default_window=30"])
+    assert cfg.data.window == 30 and m.hparams.window == 30
+    cfg, m = _tiny_model(cfg_factory, model, ["model.default_window=30"], data=["data.window=40"])
+    assert cfg.data.window == 40 and m.hparams.window == 40
+
+
 def test_context_and_lookahead_fractions_set_the_window_split(cfg_factory):
     _, base = _tiny_model(cfg_factory, "infiller", data=["data.window=40"])
     _, m = _tiny_model(cfg_factory, "infiller", ["model.context_frac=0.25", "model.lookahead_frac=0.1"],
@@ -277,6 +287,24 @@ def test_kl_weight_scales_the_kl_term_of_the_loss(cfg_factory):
         losses[w] = (out.loss, out.terms["kl"])
     # same weights, same posterior sample: the losses differ by exactly the weight change times the KL
     assert torch.allclose(losses[0.5][0] - losses[1e-3][0], (0.5 - 1e-3) * losses[0.5][1], atol=1e-5)
+
+
+def test_num_samples_is_the_n_of_the_best_of_n_validation_error(cfg_factory):
+    from test_models_infiller import _batch
+
+    _, m = _tiny_model(cfg_factory, "infiller", ["model.num_samples=3"], data=["data.window=20"])
+    m.eval()
+    asked, sample = [], m.net.sample
+
+    def spy(cond, num_samples=1, **kw):
+        asked.append(num_samples)
+        return sample(cond, num_samples, **kw)
+
+    m.net.sample = spy
+    with torch.no_grad(), warnings.catch_warnings():  # self.log without a trainer: a warning, nothing logged
+        warnings.simplefilter("ignore")
+        m._eval_step(_batch(), 0, "val", m.val_metrics)
+    assert asked == [3] and m.val_metrics["sample"].compute() > 0
 
 
 def test_traj_pred_kl_weight_reaches_the_net(cfg_factory):
