@@ -277,7 +277,9 @@ def test_kl_weight_scales_the_kl_term_of_the_loss(cfg_factory):
 
     losses = {}
     for w in (1e-3, 0.5):
-        _, m = _tiny_model(cfg_factory, "infiller", [f"model.kl_weight={w}"])
+        # free bits and the joint term off, so the loss is exactly recon + weight * KL
+        _, m = _tiny_model(cfg_factory, "infiller", [f"model.kl_weight={w}", "model.kl_free_bits=0",
+                                                     "model.joint_loss_weight=0"])
         m.eval()
         cond, target = m.batch_cond(_batch())
         torch.manual_seed(1)
