@@ -10,6 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from ..video.config import CameraMotionConfig as VideoCameraMotionConfig
+from ..video.config import PoseConfig as VideoPoseConfig
+from ..video.config import TrackConfig as VideoTrackConfig
 from . import store
 
 
@@ -85,6 +88,44 @@ class SyntheticDatasetConfig:
 
 
 @dataclass
+class RenderConfig:
+    """How ``dataset=rendered`` draws its scenes (:mod:`glamr.scenes.render_scene`)."""
+
+    mesh_source: str = "anny"  # the anny template: anny (phenotype model) | base (raw base mesh, for tests)
+    ground_size: float = 120.0  # side of the square ground (m)
+    tile_m: float = 4.0  # side of one checker tile of the ground texture (m)
+    texture_px: int = 512  # ground texture side (pixels; 8 x 8 tiles)
+    sky: list[float] = field(default_factory=lambda: [0.62, 0.76, 0.92])  # background rgb in [0, 1]
+    boxes: int = 4  # boxes on a ring around the people
+    pillars: int = 2  # pillars on that ring
+    prop_ring: list[float] = field(default_factory=lambda: [4.0, 12.0])  # ring radii (m)
+    occluders: int = 1  # pillars between the first camera position and a person
+    crf: int = 18  # H.264 quality of the mp4 (lower: better)
+
+
+@dataclass
+class RenderedDatasetConfig(SyntheticDatasetConfig):
+    """``dataset=rendered``: the synthetic scenes rendered to mp4 and run through the video front end."""
+
+    name: str = "rendered"
+    num_sequences: int = 8
+    seconds: list[float] = field(default_factory=lambda: [10.0, 10.0])
+    people: list[int] = field(default_factory=lambda: [1, 2])
+    seed: int = 2112
+    image_size: list[int] = field(default_factory=lambda: [960, 540])
+    camera: CameraMotionConfig = field(default_factory=lambda: CameraMotionConfig(distance=[5.0, 8.0],
+                                                                                  height=[1.4, 2.0]))
+    front_end: str = "video"  # video: detection, tracking, MediaPipe, pose fit, camera motion | simulated
+    associate_iou: float = 0.3  # a track's box labels a frame with the person it overlaps at least this much
+    min_visibility: float = 0.5  # a person's frame counts as visible with this fraction of their pixels seen
+    render: RenderConfig = field(default_factory=RenderConfig)
+    # the video front end's settings (the same schemas as conf/video.yaml's track.*, pose.*, camera_motion.*)
+    track: VideoTrackConfig = field(default_factory=VideoTrackConfig)
+    pose: VideoPoseConfig = field(default_factory=VideoPoseConfig)
+    camera_motion: VideoCameraMotionConfig = field(default_factory=VideoCameraMotionConfig)
+
+
+@dataclass
 class PW3DDatasetConfig:
     name: str = "3dpw"
     root: str = "data/3dpw"
@@ -129,6 +170,7 @@ class H36MDatasetConfig:
 
 def register() -> None:
     store("dataset", "synthetic_schema", SyntheticDatasetConfig)
+    store("dataset", "rendered_schema", RenderedDatasetConfig)
     store("dataset", "3dpw_schema", PW3DDatasetConfig)
     store("dataset", "h36m_schema", H36MDatasetConfig)
     store("dataset", "dynamic_h36m_schema", H36MDatasetConfig)

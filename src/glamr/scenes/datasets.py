@@ -102,6 +102,11 @@ def _build(cfg: DictConfig, body_cfg: Any, data_cfg: Any, motion_fn: MotionFn | 
         from .synthetic import generate_synthetic
 
         return generate_synthetic(cfg, body, motion_fn or default_motion_fn(data_cfg, body, cfg.fps))
+    if name == "rendered":
+        from .rendered import generate_rendered
+
+        return generate_rendered(cfg, body, motion_fn or default_motion_fn(data_cfg, body, cfg.fps), body_cfg,
+                                 data_cfg)
     if name == "3dpw":
         from .pw3d import load_3dpw
 
@@ -110,7 +115,7 @@ def _build(cfg: DictConfig, body_cfg: Any, data_cfg: Any, motion_fn: MotionFn | 
         from .h36m import load_h36m
 
         return load_h36m(cfg, body, dynamic=name == "dynamic_h36m")
-    raise UserError(f"dataset.name={name!r}: choose synthetic, 3dpw, h36m or dynamic_h36m")
+    raise UserError(f"dataset.name={name!r}: choose synthetic, rendered, 3dpw, h36m or dynamic_h36m")
 
 
 def prepare_scenes(
