@@ -161,6 +161,15 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
         print(md.read_text().split("\n## ")[0])
         print(f"metrics: {md}")
         summary["report"] = report
+    if cfg.evaluate and n == 1 and str(cfg.dataset.name) == "rendered":  # the video front end's own numbers
+        from .scenes.rendered import front_end_markdown, front_end_report
+
+        fe = front_end_report(scenes, results_dir, list(methods))
+        with output_key("results_dir"):
+            write_json_atomic(results_dir / "front_end.json", fe)
+            write_text_atomic(results_dir / "front_end.md", front_end_markdown(fe))
+        print(front_end_markdown(fe))
+        summary["front_end"] = fe
     return summary
 
 

@@ -370,11 +370,86 @@ def generate_rendered(cfg: Any, body: Any, motion_fn: Callable, body_cfg: Any = 
                          video, sc.num_frames, timing[-1]["seconds"], 1e3 * tm["render_s_per_frame"],
                          1e3 * tm["segment_s_per_frame"])
         gt = load_ground_truth(gt_path)
+        render_info = {k: v for k, v in (timing[-1] if timing and timing[-1]["name"] == sc.name else {}).items()
+                       if k != "name"}
         if str(cfg.front_end) == "simulated":
-            meta = {**sc.meta, "video": str(video), "estimator": "simulated"}
+            meta = {**sc.meta, "video": str(video), "estimator": "simulated", "render": render_info}
             out.append(dataclasses.replace(sc, source="rendered", meta=meta))
             continue
-        out.append(video_scene(video, gt, cfg, body, sc.name))
+        rec = video_scene(video, gt, cfg, body, sc.name)
+        out.append(dataclasses.replace(rec, meta={**rec.meta, "render": render_info, "camera_mode": sc.meta.get(
+            "camera_mode"), "motions": sc.meta.get("motions")}))
     if timing:
         log.info("rendered %d videos: %s", len(timing), json.dumps(timing))
     return out
+
+
+# ------------------------------------------------------------------------------------------------ report
+def _path(x: np.ndarray) -> float:
+    x = x[np.isfinite(x).all(-1)]
+    return float(np.linalg.norm(np.diff(x, axis=0), axis=-1).sum()) if len(x) > 1 else float("nan")
+
+
+def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list[str]) -> dict[str, Any]:
+    """The split's front-end numbers (sums and frame-weighted means of ``meta["front_end"]``) and, per method,
+    the metric-scale ratios of the recovered world: person root path length / ground truth and camera path
+    length / ground truth (medians over people and sequences)."""
+    from ..eval.results import load_result
+
+    fes = [s.meta.get("front_end") for s in scenes if s.meta.get("front_end")]
+    out: dict[str, Any] = {"sequences": len(scenes)}
+    if fes:
+        nv = np.array([f["visible_frames"] for f in fes], np.float64)
+        for key in ("gt_people", "people_found", "tracks", "false_tracks", "identity_switches", "visible_frames"):
+            out[key] = int(sum(f[key] for f in fes))
+
+        def wmean(key: str) -> float | None:
+            v = np.array([np.nan if f[key] is None else f[key] for f in fes], np.float64)
+            ok = np.isfinite(v) & (nv > 0)
+            return float((v[ok] * nv[ok]).sum() / nv[ok].sum()) if ok.any() else None
+
+        for key in ("detection_recall", "frames_tracked", "kp2d_error_px_median", "depth_error_m_median",
+                    "depth_ratio_median"):
+            out[key] = wmean(key)
+        cm = [f["camera_motion"] for f in fes]
+        out["camera_motion_path_ratio"] = float(np.median([c["path_m"] / max(c["gt_path_m"], 1e-6)
+                                                           for c in cm if c.get("path_m") is not None] or [np.nan]))
+    scale: dict[str, Any] = {}
+    for m in methods:
+        person_r, cam_r = [], []
+        for sc in scenes:
+            f = Path(results_dir) / m / f"{sc.name}.npz"
+            if not f.is_file():
+                continue
+            r = load_result(f, sc)
+            for i, p in enumerate(sc.persons):
+                gt_len = _path(np.asarray(p.gt_joints)[:, 0])
+                est_len = _path(np.asarray(r.joints[i])[np.asarray(p.frames), 0])
+                if gt_len > 0.5 and np.isfinite(est_len):
+                    person_r.append(est_len / gt_len)
+            if sc.gt_T_w2c is not None:
+                c = lambda T: -np.einsum("fji,fj->fi", T[:, :3, :3], T[:, :3, 3])  # noqa: E731
+                g = _path(c(np.asarray(sc.gt_T_w2c, np.float64)))
+                if g > 0.5:
+                    cam_r.append(_path(c(np.asarray(r.T_w2c, np.float64))) / g)
+        scale[m] = {"person_path_ratio": float(np.median(person_r)) if person_r else None,
+                    "camera_path_ratio": float(np.median(cam_r)) if cam_r else None}
+    out["scale"] = scale
+    return out
+
+
+def front_end_markdown(rep: dict[str, Any]) -> str:
+    fmt = lambda v, d=2: "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{d}f}"  # noqa: E731
+    lines = ["## Front end (rendered ground truth)", ""]
+    if "gt_people" in rep:
+        lines += [f"people found {rep['people_found']} of {rep['gt_people']} ({rep['tracks']} tracks, "
+                  f"{rep['false_tracks']} unassociated), identity switches {rep['identity_switches']}, "
+                  f"detection recall {fmt(rep['detection_recall'])}, frames tracked {fmt(rep['frames_tracked'])} "
+                  f"(of {rep['visible_frames']} visible person-frames)",
+                  f"2D keypoint error (median px) {fmt(rep['kp2d_error_px_median'], 1)}, initial-fit pelvis depth "
+                  f"error (median m) {fmt(rep['depth_error_m_median'])}, depth ratio est/gt "
+                  f"{fmt(rep['depth_ratio_median'])}, measured camera-motion path / gt "
+                  f"{fmt(rep['camera_motion_path_ratio'])}", ""]
+    lines += ["| method | person path / gt | camera path / gt |", "|---|---|---|"]
+    lines += [f"| {m} | {fmt(v['person_path_ratio'])} | {fmt(v['camera_path_ratio'])} |" for m, v in rep["scale"].items()]
+    return "\n".join(lines) + "\n"

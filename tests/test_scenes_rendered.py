@@ -1,0 +1,134 @@
+"""dataset=rendered: renders agree with their ground truth; visibility from the segmentation pass; the chain."""
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("anny")
+pytest.importorskip("pyrender")
+pytest.importorskip("av")
+
+from conftest import compose  # noqa: E402
+from glamr.body.anny import AnnyBodyModel, load_template  # noqa: E402
+from glamr.geometry import intrinsics_from_image_size  # noqa: E402
+from glamr.scenes.render_scene import PART_NAMES, Prop, WorldRenderer, part_labels  # noqa: E402
+from glamr.scenes.synthetic import look_at  # noqa: E402
+
+W, H = 160, 120
+TINY = ["dataset=rendered", "dataset.num_sequences=1", "dataset.seconds=[1.07,1.07]", "dataset.people=[1,1]",
+        f"dataset.image_size=[{W},{H}]", "dataset.render.mesh_source=base", "dataset.render.texture_px=128"]
+
+
+@pytest.fixture(scope="module")
+def mesh(tmp_path_factory):
+    return AnnyBodyModel(load_template(tmp_path_factory.mktemp("cache"), "base"))
+
+
+def _posed(mesh, xy=(0.0, 0.0)):
+    """The mesh standing at ``xy`` facing -y (towards a camera on the -y axis), T-pose; (verts, joints)."""
+    ro = torch.tensor([[np.pi / 2, 0.0, 0.0]])  # SMPL's y-up canonical frame -> world z up, facing -y
+    from scipy.spatial.transform import Rotation
+
+    ro = torch.tensor((Rotation.from_euler("z", np.pi) * Rotation.from_rotvec(ro[0].numpy())).as_rotvec()[None],
+                      dtype=torch.float32)
+    out = mesh(torch.zeros(1, 23, 3), global_orient=ro, betas=torch.zeros(1, 4), transl=torch.zeros(1, 3))
+    v, j = out.vertices[0].numpy(), out.joints[0].numpy()
+    lift = -v[:, 2].min()
+    off = np.array([xy[0] - j[0, 0], xy[1] - j[0, 1], lift])
+    return v + off, j + off
+
+
+def _camera(K):
+    return look_at(np.array([0.0, -4.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+
+
+def test_ground_truth_reprojects_onto_the_rendered_silhouette(mesh):
+    K = intrinsics_from_image_size(W, H, 60.0, dtype=torch.float64).numpy()
+    T = _camera(K)
+    v, j = _posed(mesh)
+    parts = part_labels(mesh.weights.numpy(), mesh.faces.numpy())
+    assert set(np.unique(parts)) == set(range(len(PART_NAMES)))
+    colors = np.full((5, 3), 0.5)
+    with WorldRenderer(W, H, K, [], (0, 0), 40.0, 4.0, 128, [0.6, 0.7, 0.9], 0) as wr:
+        wr.set_people([(v, mesh.faces.numpy(), parts, colors)])
+        rgb = wr.render(T)
+        labels, sil = wr.segment(T)
+    assert rgb.shape == (H, W, 3) and rgb.std() > 5  # ground texture and a person, not a blank image
+    jc = j @ T[:3, :3].T + T[:3, 3]
+    uv = jc[:, :2] / jc[:, 2:] * K[[0, 1], [0, 1]] + K[:2, 2]
+    torso = [0, 3, 6, 9, 12, 15, 1, 2]  # pelvis, spine1-3, neck, head, hips: inside the body
+    px = np.round(uv[torso]).astype(int)
+    assert (sil[0][px[:, 1], px[:, 0]]).all()
+    assert (labels[px[:, 1], px[:, 0]] == 1).all()
+    ys, xs = np.nonzero(sil[0])  # the silhouette spans the projected joints (within a few pixels)
+    assert xs.min() <= uv[:, 0].min() + 1 and xs.max() >= uv[:, 0].max() - 1
+    assert ys.min() <= uv[:, 1].min() and ys.max() >= uv[:, 1].max() - 1
+
+
+def test_visibility_matches_an_occluder_placed_by_hand(mesh):
+    K = intrinsics_from_image_size(W, H, 60.0, dtype=torch.float64).numpy()
+    T = _camera(K)
+    v, _ = _posed(mesh)
+    parts = part_labels(mesh.weights.numpy(), mesh.faces.numpy())
+    # a tall thin wall 1.5 m in front of the person covering world x in [0, 0.6] at its near face y = -1.55
+    wall = Prop(center=(0.3, -1.5), size=(0.6, 0.1, 3.0), yaw=0.0, color=(0.5, 0.5, 0.5))
+    with WorldRenderer(W, H, K, [wall], (0, 0), 40.0, 4.0, 128, [0.6, 0.7, 0.9], 0) as wr:
+        wr.set_people([(v, mesh.faces.numpy(), parts, np.full((5, 3), 0.5))])
+        labels, sil = wr.segment(T)
+    visible = (labels == 1).sum() / sil[0].sum()
+    # by hand: the wall hides image columns u in [cx, cx + f * 0.6 / depth of its near face]
+    z_near = 4.0 - 1.55
+    u0, u1 = K[0, 2], K[0, 2] + K[0, 0] * 0.6 / z_near
+    cols = np.arange(W) + 0.5
+    hidden = (cols >= u0) & (cols <= u1)
+    expected = (sil[0] & ~hidden[None, :]).sum() / sil[0].sum()
+    assert 0.2 < expected < 0.8  # the wall hides a real part of the person
+    assert visible == pytest.approx(expected, abs=0.03)
+
+
+def test_a_tiny_rendered_sequence_through_the_front_end(tmp_path):
+    from glamr.scenes.datasets import load_dataset
+    from glamr.scenes.rendered import load_ground_truth
+
+    cfg = compose("optimize", [*TINY, "dataset.image_size=[320,240]", "dataset.camera.distance=[3.0,3.5]",
+                               "dataset.camera.modes=[dolly]", "dataset.render.occluders=0",
+                               "dataset.render.boxes=1", "dataset.render.pillars=0"], output_dir=tmp_path)
+    (sc,) = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    videos = list((tmp_path / "cache" / "rendered").rglob("*.mp4"))
+    assert len(videos) == 1
+    gt = load_ground_truth(videos[0].with_name(videos[0].name.replace(".mp4", ".gt.npz")))
+    assert gt["T_w2c"].shape == (sc.num_frames, 4, 4) and len(gt["people"]) == 1
+    p = gt["people"][0]
+    assert p["joints"].shape == (sc.num_frames, 24, 3) and p["joints2d"].shape == (sc.num_frames, 24, 2)
+    assert (p["visibility"] > 0.95).all()  # nothing stands between the camera and the person
+    fe = sc.meta["front_end"]
+    assert fe["people_found"] == 1 and fe["identity_switches"] == 0
+    assert fe["detection_recall"] > 0.8
+    assert fe["kp2d_error_px_median"] < 8.0
+    assert 0.7 < fe["depth_ratio_median"] < 1.3
+    (tr,) = sc.persons
+    assert tr.gt_joints is not None and np.allclose(tr.gt_joints, p["joints"][tr.frames], atol=1e-5)
+    assert sc.cam_rel is not None and (sc.cam_rel_w > 0).any()  # the camera's motion measured on the ground
+
+
+def test_front_end_simulated_keeps_the_synthetic_estimates_on_the_same_scene(tmp_path):
+    from glamr.scenes.datasets import load_dataset
+
+    cfg = compose("optimize", [*TINY, "dataset.front_end=simulated", "dataset.render.boxes=0",
+                               "dataset.render.pillars=0", "dataset.render.occluders=1"], output_dir=tmp_path)
+    (sc,) = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    assert sc.meta["estimator"] == "simulated" and "front_end" not in sc.meta
+    assert sc.persons[0].vis.any() and sc.meta["render"]["render_s_per_frame"] > 0
+    from glamr.scenes.rendered import load_ground_truth
+
+    gt_file = next((tmp_path / "cache" / "rendered").rglob("*.gt.npz"))
+    gt = load_ground_truth(gt_file)
+    assert gt["props"].shape == (1, 6)  # boxes=0, pillars=0: only the occluder
+
+
+def test_bad_front_end_is_one_line(tmp_path):
+    from glamr.scenes.datasets import load_dataset
+    from glamr.utils.errors import UserError
+
+    cfg = compose("optimize", [*TINY, "dataset.front_end=magic"], output_dir=tmp_path)
+    with pytest.raises(UserError, match="dataset.front_end='magic'"):
+        load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
