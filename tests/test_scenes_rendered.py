@@ -132,3 +132,47 @@ def test_bad_front_end_is_one_line(tmp_path):
     cfg = compose("optimize", [*TINY, "dataset.front_end=magic"], output_dir=tmp_path)
     with pytest.raises(UserError, match="dataset.front_end='magic'"):
         load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+
+
+def test_association_by_box_overlap_counts_identity_switches():
+    from types import SimpleNamespace
+
+    from glamr.scenes.rendered import associate
+
+    F = 6
+    a = np.array([[0, 0, 10, 20]] * F, np.float32)  # person 0 stands left, person 1 right
+    b = np.array([[30, 0, 40, 20]] * F, np.float32)
+    gt = {"people": [{"frames": np.arange(F), "bbox": a}, {"frames": np.arange(F), "bbox": b}]}
+    steady = SimpleNamespace(frames=np.arange(F), bbox=a + 1)
+    swapper = SimpleNamespace(frames=np.arange(F), bbox=np.concatenate([b[:4], a[:2]]))  # locks onto person 0
+    ghost = SimpleNamespace(frames=np.arange(3), bbox=np.array([[100, 100, 110, 120]] * 3, np.float32))
+    out = associate([steady, swapper, ghost], gt, F, min_iou=0.3)
+    assert out["person"].tolist() == [0, 1, -1]
+    assert out["switches"] == 1 and out["fragments"] == [1, 1]
+    strict = associate([steady], gt, F, min_iou=0.99)  # a box 1 px off overlaps ~0.74: no match at 0.99
+    assert strict["person"].tolist() == [-1]
+
+
+def test_props_ring_and_occluders_follow_the_settings():
+    from types import SimpleNamespace
+
+    from glamr.scenes.rendered import place_props
+
+    people = np.zeros((1, 10, 2))
+    rc = SimpleNamespace(boxes=3, pillars=2, occluders=1, prop_ring=[20.0, 21.0])
+    props = place_props(people, np.array([0.0, -6.0]), rc, np.random.default_rng(0))
+    assert len(props) == 6
+    r = np.array([np.hypot(*p.center) for p in props])
+    assert ((r[:5] >= 20.0) & (r[:5] <= 21.0)).all()
+    occ = np.array(props[5].center)  # between the camera and the person, near the person
+    assert 1.0 <= np.hypot(*occ) <= 1.9 and occ[1] < 0
+
+
+def test_sky_and_ground_colours(tmp_path):
+    K = intrinsics_from_image_size(W, H, 60.0, dtype=torch.float64).numpy()
+    sky = [0.2, 0.9, 0.1]
+    with WorldRenderer(W, H, K, [], (0, 0), 40.0, 4.0, 64, sky, 0) as wr:
+        wr.set_people([])
+        rgb = wr.render(_camera(K))
+    assert np.abs(rgb[2, W // 2].astype(float) - 255 * np.array(sky)).max() <= 2  # above the horizon
+    assert rgb[H - 3].std() > 3  # textured ground below it
