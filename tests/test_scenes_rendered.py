@@ -176,3 +176,20 @@ def test_sky_and_ground_colours(tmp_path):
         rgb = wr.render(_camera(K))
     assert np.abs(rgb[2, W // 2].astype(float) - 255 * np.array(sky)).max() <= 2  # above the horizon
     assert rgb[H - 3].std() > 3  # textured ground below it
+
+
+def test_optimize_on_rendered_writes_the_front_end_report(tmp_path, tiny_ckpts):
+    import json
+
+    from glamr.optimize import optimize
+
+    cfg = compose("optimize", [*TINY, "dataset.front_end=simulated", "run=[cam_only]", "optim=fast",
+                               "progress=false", f"infiller_ckpt={tiny_ckpts[0]}", f"traj_pred_ckpt={tiny_ckpts[1]}",
+                               f"results_dir={tmp_path}/results"], output_dir=tmp_path)
+    summary = optimize(cfg)
+    fe = json.loads((tmp_path / "results" / "front_end.json").read_text())
+    assert fe == summary["front_end"] and fe["sequences"] == 1
+    ratio = fe["scale"]["cam_only"]["person_path_ratio"]
+    assert ratio is None or 0.0 < ratio < 10.0
+    assert "| cam_only |" in (tmp_path / "results" / "front_end.md").read_text()
+    assert summary["report"]["methods"]["cam_only"]["summary"]["G-MPJPE"] is not None
