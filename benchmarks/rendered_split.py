@@ -4,7 +4,8 @@ methods + evaluation), on this machine.
     PYTHONPATH=src python benchmarks/rendered_split.py [optimize.py overrides ...]
 
 e.g. ``dataset.num_sequences=2 dataset.seconds=[4,4] dataset.image_size=[640,360] optim=fast``. Videos and
-scene records are cached: rerun with a fresh ``paths.cache_dir`` to time the rendering again.
+scene records are cached (render and front-end seconds come from the records, so a cached rerun still
+reports them); rerun with a fresh ``paths.cache_dir`` to time everything again.
 """
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ def main(argv: list[str]) -> None:
     from glamr.optimize import optimize
     from glamr.scenes.datasets import load_dataset
 
-    cfg = compose("optimize", ["dataset=rendered", "progress=false", *argv])
+    cfg = compose("optimize", ["dataset=rendered", "progress=false", "paths.output_dir=${paths.log_dir}/rendered_split",
+                               *argv])
     t0 = time.perf_counter()
     scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
     t_data = time.perf_counter() - t0
@@ -36,9 +38,10 @@ def main(argv: list[str]) -> None:
         "sequences": len(scenes), "frames": frames, "image_size": list(cfg.dataset.image_size),
         "render_ms_per_frame": None if not per_frame else round(1e3 * sum(per_frame) / len(per_frame), 1),
         "segmentation_ms_per_frame": None if not seg else round(1e3 * sum(seg) / len(seg), 1),
-        "render_and_front_end_s": round(t_data, 1),
+        "render_s": round(sum(r.get("seconds", 0.0) for r in rend), 1),
+        "dataset_stage_s_this_run": round(t_data, 1),  # small when the videos and records were cached
         "front_end_s": {k: round(sum(f.get(k, 0.0) for f in fe), 1) for k in ("track", "pose", "camera_motion")},
-        "methods_and_evaluation_s": round(t_opt, 1), "wall_s": round(t_data + t_opt, 1),
+        "methods_and_evaluation_s": round(t_opt, 1), "wall_s_this_run": round(t_data + t_opt, 1),
         "results_dir": summary["results_dir"],
     }
     print(json.dumps(out, indent=1))

@@ -114,15 +114,20 @@ def test_front_end_simulated_keeps_the_synthetic_estimates_on_the_same_scene(tmp
     from glamr.scenes.datasets import load_dataset
 
     cfg = compose("optimize", [*TINY, "dataset.front_end=simulated", "dataset.render.boxes=0",
-                               "dataset.render.pillars=0", "dataset.render.occluders=1"], output_dir=tmp_path)
+                               "dataset.render.pillars=0", "dataset.render.occluders=1",
+                               "dataset.min_visibility=0.3"], output_dir=tmp_path)
     (sc,) = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
     assert sc.meta["estimator"] == "simulated" and "front_end" not in sc.meta
-    assert sc.persons[0].vis.any() and sc.meta["render"]["render_s_per_frame"] > 0
+    assert sc.meta["render"]["render_s_per_frame"] > 0
     from glamr.scenes.rendered import load_ground_truth
 
     gt_file = next((tmp_path / "cache" / "rendered").rglob("*.gt.npz"))
     gt = load_ground_truth(gt_file)
     assert gt["props"].shape == (1, 6)  # boxes=0, pillars=0: only the occluder
+    (tr,), seen = sc.persons, gt["people"][0]["visibility"]
+    assert 0.0 < seen.min() < 0.9  # the occluder hides part of the person
+    # visible where the render shows at least min_visibility of the person's pixels
+    assert not tr.vis[seen[tr.frames] < 0.3].any() and tr.vis.any()
 
 
 def test_bad_front_end_is_one_line(tmp_path):
@@ -183,7 +188,8 @@ def test_optimize_on_rendered_writes_the_front_end_report(tmp_path, tiny_ckpts):
 
     from glamr.optimize import optimize
 
-    cfg = compose("optimize", [*TINY, "dataset.front_end=simulated", "run=[cam_only]", "optim=fast",
+    cfg = compose("optimize", [*TINY, "dataset.front_end=simulated", "dataset.render.occluders=0", "run=[cam_only]",
+                               "optim=fast",
                                "progress=false", f"infiller_ckpt={tiny_ckpts[0]}", f"traj_pred_ckpt={tiny_ckpts[1]}",
                                f"results_dir={tmp_path}/results"], output_dir=tmp_path)
     summary = optimize(cfg)

@@ -337,6 +337,20 @@ def video_scene(video: Path, gt: dict, cfg: Any, body: Any, name: str) -> SceneR
 
 
 # --------------------------------------------------------------------------------------------- the split
+def _rendered_visibility(persons: list[PersonTrack], gt: dict, min_visibility: float) -> list[PersonTrack]:
+    """The simulated tracks seen as the render sees them: visible where the estimator's visibility and the
+    render's (at least ``min_visibility`` of the pixels) agree, from the first to the last such frame."""
+    out = []
+    for p, g in zip(persons, gt["people"]):
+        vis = np.asarray(p.vis) & (g["visibility"] >= min_visibility)
+        p = dataclasses.replace(p, vis=vis)
+        if vis.any():
+            seen = np.flatnonzero(vis)
+            p = p.slice(int(seen[0]), int(seen[-1]) + 1)
+        out.append(p)
+    return out
+
+
 def render_key(cfg: Any, body_cfg: Any, data_cfg: Any) -> str:
     d = {k: _plain(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k] for k in _RENDER_KEYS if k in cfg}
     blob = json.dumps({"dataset": d, "body": _plain(body_cfg), "data": _plain(data_cfg), "render": RENDER_VERSION},
@@ -374,13 +388,24 @@ def generate_rendered(cfg: Any, body: Any, motion_fn: Callable, body_cfg: Any = 
                        if k != "name"}
         if str(cfg.front_end) == "simulated":
             meta = {**sc.meta, "video": str(video), "estimator": "simulated", "render": render_info}
-            out.append(dataclasses.replace(sc, source="rendered", meta=meta))
+            out.append(dataclasses.replace(sc, source="rendered", meta=meta,
+                                           persons=_rendered_visibility(sc.persons, gt, float(cfg.min_visibility))))
             continue
         rec = video_scene(video, gt, cfg, body, sc.name)
         out.append(dataclasses.replace(rec, meta={**rec.meta, "render": render_info, "camera_mode": sc.meta.get(
             "camera_mode"), "motions": sc.meta.get("motions")}))
     if timing:
         log.info("rendered %d videos: %s", len(timing), json.dumps(timing))
+    empty = [s for s in out if not s.persons]  # the front end found nobody: no record to optimize
+    out = [s for s in out if s.persons]
+    for s in empty:
+        log.warning("%s: the front end associated no track with a person; left out of the split", s.name)
+    if empty and out:  # their misses still count in the split's front-end numbers
+        out[0] = dataclasses.replace(out[0], meta={**out[0].meta, "front_end_empty": [
+            {**s.meta["front_end"], "name": s.name} for s in empty]})
+    if not out:
+        raise UserError(f"dataset=rendered: the video front end found nobody in any of the {len(empty)} rendered "
+                        "videos; use larger people (dataset.camera.distance, dataset.image_size)")
     return out
 
 
@@ -397,7 +422,8 @@ def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list
     from ..eval.results import load_result
 
     fes = [s.meta.get("front_end") for s in scenes if s.meta.get("front_end")]
-    out: dict[str, Any] = {"sequences": len(scenes)}
+    fes += [f for s in scenes for f in s.meta.get("front_end_empty", [])]
+    out: dict[str, Any] = {"sequences": len(scenes) + sum(len(s.meta.get("front_end_empty", [])) for s in scenes)}
     if fes:
         nv = np.array([f["visible_frames"] for f in fes], np.float64)
         for key in ("gt_people", "people_found", "tracks", "false_tracks", "identity_switches", "visible_frames"):
