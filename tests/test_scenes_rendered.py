@@ -199,3 +199,38 @@ def test_optimize_on_rendered_writes_the_front_end_report(tmp_path, tiny_ckpts):
     assert ratio is None or 0.0 < ratio < 10.0
     assert "| cam_only |" in (tmp_path / "results" / "front_end.md").read_text()
     assert summary["report"]["methods"]["cam_only"]["summary"]["G-MPJPE"] is not None
+
+
+def test_render_settings_through_the_config(tmp_path):
+    from glamr.scenes.datasets import load_dataset
+    from glamr.scenes.rendered import load_ground_truth
+    from glamr.video.frames import read_frames
+
+    cfg = compose("optimize", [*TINY, "dataset.front_end=simulated", "dataset.render.sky=[0.1,0.8,0.2]",
+                               "dataset.render.prop_ring=[30.0,31.0]", "dataset.render.boxes=1",
+                               "dataset.render.pillars=0", "dataset.render.occluders=0", "dataset.render.crf=30",
+                               "dataset.render.ground_size=2.0", "dataset.render.tile_m=0.5"], output_dir=tmp_path)
+    (sc,) = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    video = next((tmp_path / "cache" / "rendered").rglob("*.mp4"))
+    gt = load_ground_truth(video.with_name(video.name.replace(".mp4", ".gt.npz")))
+    centre = gt["people"][0]["joints"][:, 0, :2].mean(0)
+    d = np.hypot(*(gt["props"][0, :2] - centre))
+    assert 28.0 < d < 33.0  # on the ring (the ring is centred on the people's mean position)
+    frames, info = read_frames(video)
+    assert info.num_frames == sc.num_frames
+    # a 2 m ground: almost everything around the person is sky, below the horizon too
+    sky = np.array([0.1, 0.8, 0.2]) * 255
+    corner = frames[:, -4:, :4].reshape(-1, 3).astype(float)
+    assert np.abs(corner.mean(0) - sky).max() < 12
+
+
+def test_association_threshold_through_the_config(tmp_path):
+    from glamr.scenes.datasets import load_dataset
+    from glamr.utils.errors import UserError
+
+    cfg = compose("optimize", [*TINY, "dataset.image_size=[320,240]", "dataset.camera.distance=[3.0,3.5]",
+                               "dataset.camera.modes=[dolly]", "dataset.render.occluders=0", "dataset.render.boxes=0",
+                               "dataset.render.pillars=0", "dataset.associate_iou=1.01",
+                               "dataset.track.min_visible_frames=5"], output_dir=tmp_path)
+    with pytest.raises(UserError, match="found nobody"):  # no box overlaps 101 %: nobody is associated
+        load_dataset(cfg.dataset, cfg.body, cfg.get("data"))

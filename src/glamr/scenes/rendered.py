@@ -48,8 +48,9 @@ log = logging.getLogger(__name__)
 #: bump when the renderer changes what it draws (invalidates rendered videos)
 RENDER_VERSION = 1
 
-#: keys of the dataset config that change the pixels (the render cache key covers only these)
-_RENDER_KEYS = ("split", "num_sequences", "seconds", "people", "seed", "fps", "image_size", "fov_deg",
+#: keys of the dataset config that change the pixels (the render cache key covers only these; sequence i
+#: depends on (seed, i) alone, so a larger num_sequences reuses the videos already rendered)
+_RENDER_KEYS = ("split", "seconds", "people", "seed", "fps", "image_size", "fov_deg",
                 "min_distance", "spread", "min_box_inside", "min_visible_fraction", "camera", "render")
 
 
