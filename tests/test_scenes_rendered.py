@@ -234,3 +234,19 @@ def test_association_threshold_through_the_config(tmp_path):
                                "dataset.track.min_visible_frames=5"], output_dir=tmp_path)
     with pytest.raises(UserError, match="found nobody"):  # no box overlaps 101 %: nobody is associated
         load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+
+
+def test_a_larger_split_reuses_the_rendered_videos(tmp_path):
+    from glamr.scenes.datasets import load_dataset
+
+    base = [*TINY, "dataset.front_end=simulated", "dataset.render.boxes=0", "dataset.render.pillars=0",
+            "dataset.render.occluders=0"]
+    small = compose("optimize", base, output_dir=tmp_path)
+    load_dataset(small.dataset, small.body, small.get("data"))
+    (first,) = list((tmp_path / "cache" / "rendered").rglob("*.mp4"))
+    stamp = first.stat().st_mtime_ns
+    cfg = compose("optimize", [*base, "dataset.num_sequences=2"], output_dir=tmp_path)
+    scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    videos = sorted((tmp_path / "cache" / "rendered").rglob("*.mp4"))
+    assert len(scenes) == 2 and [v.name for v in videos] == ["test_000.mp4", "test_001.mp4"]
+    assert first.stat().st_mtime_ns == stamp  # not rendered again
