@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from ..body.joints import JOINT_INDEX
 from ..config import to_plain as _plain
 from ..utils.errors import UserError
 from ..utils.io import atomic_path, safe_name
@@ -416,6 +417,10 @@ def _path(x: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(x, axis=0), axis=-1).sum()) if len(x) > 1 else float("nan")
 
 
+#: the toe joints (left_foot, right_foot) whose lower one stands on the ground
+_TOES = tuple(JOINT_INDEX[n] for n in ("left_foot", "right_foot"))
+
+
 def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list[str]) -> dict[str, Any]:
     """The split's front-end numbers (sums and frame-weighted means of ``meta["front_end"]``) and, per method,
     the metric-scale ratios of the recovered world: person root path length / ground truth and camera path
@@ -443,7 +448,7 @@ def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list
                                                            for c in cm if c.get("path_m") is not None] or [np.nan]))
     scale: dict[str, Any] = {}
     for m in methods:
-        person_r, cam_r = [], []
+        person_r, cam_r, foot, foot_gt = [], [], [], []
         for sc in scenes:
             f = Path(results_dir) / m / f"{sc.name}.npz"
             if not f.is_file():
@@ -454,13 +459,20 @@ def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list
                 est_len = _path(np.asarray(r.joints[i])[np.asarray(p.frames), 0])
                 if gt_len > 0.5 and np.isfinite(est_len):
                     person_r.append(est_len / gt_len)
+                seen = np.asarray(p.frames)[np.asarray(p.vis, bool)]
+                z = np.asarray(r.joints[i])[seen][:, list(_TOES), 2].min(-1)
+                foot += z[np.isfinite(z)].tolist()
+                foot_gt += np.asarray(p.gt_joints)[np.asarray(p.vis, bool)][:, list(_TOES), 2].min(-1).tolist()
             if sc.gt_T_w2c is not None:
                 c = lambda T: -np.einsum("fji,fj->fi", T[:, :3, :3], T[:, :3, 3])  # noqa: E731
                 g = _path(c(np.asarray(sc.gt_T_w2c, np.float64)))
                 if g > 0.5:
                     cam_r.append(_path(c(np.asarray(r.T_w2c, np.float64))) / g)
         scale[m] = {"person_path_ratio": float(np.median(person_r)) if person_r else None,
-                    "camera_path_ratio": float(np.median(cam_r)) if cam_r else None}
+                    "camera_path_ratio": float(np.median(cam_r)) if cam_r else None,
+                    # the lower toe joint's height in the result's world (z up, ground z = 0) and in the truth
+                    "foot_height_m": float(np.median(foot)) if foot else None,
+                    "gt_foot_height_m": float(np.median(foot_gt)) if foot_gt else None}
     out["scale"] = scale
     return out
 
@@ -477,6 +489,8 @@ def front_end_markdown(rep: dict[str, Any]) -> str:
                   f"error (median m) {fmt(rep['depth_error_m_median'])}, depth ratio est/gt "
                   f"{fmt(rep['depth_ratio_median'])}, measured camera-motion path / gt "
                   f"{fmt(rep['camera_motion_path_ratio'])}", ""]
-    lines += ["| method | person path / gt | camera path / gt |", "|---|---|---|"]
-    lines += [f"| {m} | {fmt(v['person_path_ratio'])} | {fmt(v['camera_path_ratio'])} |" for m, v in rep["scale"].items()]
+    lines += ["| method | person path / gt | camera path / gt | foot height (m) | gt foot height (m) |",
+              "|---|---|---|---|---|"]
+    lines += [f"| {m} | {fmt(v['person_path_ratio'])} | {fmt(v['camera_path_ratio'])} | {fmt(v['foot_height_m'])} "
+              f"| {fmt(v['gt_foot_height_m'])} |" for m, v in rep["scale"].items()]
     return "\n".join(lines) + "\n"
