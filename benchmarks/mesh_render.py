@@ -96,7 +96,7 @@ def export_costs(args) -> None:
     from pathlib import Path
 
     from glamr.body import SkeletonBodyModel
-    from glamr.video import export
+    from glamr.video import export, scene3d
     from glamr.video.frames import iter_frames
     from glamr.video.view import load_output
 
@@ -110,7 +110,7 @@ def export_costs(args) -> None:
             export.render_overlay(iter_frames(args.video), scene, result, Path(tmp) / f"{draw}.mp4", progress=False,
                                   mesh_body=mesh, draw=draw)
             t1 = time.perf_counter()
-            export.viser_scene(scene, result, Path(tmp) / f"{draw}.viser", mesh_body=mesh, draw=draw)
+            scene3d.viser_scene(scene, result, Path(tmp) / f"{draw}.viser", mesh_body=mesh, draw=draw)
             t2 = time.perf_counter()
             size = (Path(tmp) / f"{draw}.viser").stat().st_size / 1e6
             print(f"draw={draw}: overlay {t1 - t0:.1f} s, viser {t2 - t1:.1f} s ({size:.2f} MB), "

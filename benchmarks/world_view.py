@@ -1,4 +1,4 @@
-"""World-view exports (``glamr.video.export.render_world_view``): seconds for the png alone and png + mp4.
+"""World-view exports (``glamr.video.world_view.render_world_view``): seconds for the png alone and png + mp4.
 
 Wall-clock and CPU seconds of this process (the CPU figure is the one to compare on a shared machine).
 
@@ -56,7 +56,7 @@ def main() -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    from glamr.video.export import render_world_view
+    from glamr.video.world_view import render_world_view
 
     with tempfile.TemporaryDirectory() as d:
         out = Path(d)

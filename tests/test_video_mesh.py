@@ -100,7 +100,7 @@ def test_viser_scene_frames_the_people_and_draws_meshes(mesh_body, two_people, t
 
     import viser
 
-    from glamr.video.export import framing_camera, viser_scene
+    from glamr.video.scene3d import framing_camera, viser_scene
 
     sc, res = two_people
     pos, look = framing_camera(res)
@@ -125,14 +125,14 @@ def test_viser_scene_frames_the_people_and_draws_meshes(mesh_body, two_people, t
 def test_view_opens_an_existing_result_without_writing(two_people, tmp_path, monkeypatch):
     from glamr.eval.results import save_result
     from glamr.scenes.record import save_scene
-    from glamr.video import export, view
+    from glamr.video import scene3d, view
 
     sc, res = two_people
     save_scene(sc, tmp_path / "scene.npz")
     save_result(tmp_path / "result.npz", res)
     before = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
     calls = []
-    monkeypatch.setattr(export, "viser_scene", lambda *a, **k: calls.append((a, k)))
+    monkeypatch.setattr(scene3d, "viser_scene", lambda *a, **k: calls.append((a, k)))
     assert view.main([str(tmp_path), "--draw", "skeleton", "--follow", "1"]) == 0
     (scene, result, path), kw = calls[0]
     assert path is None and kw["serve"] and kw["follow"] == 1 and kw["draw"] == "skeleton"

@@ -217,7 +217,7 @@ def test_video_writer_and_reader_round_trip(tmp_path):
 def test_forward_distance_is_signed_by_the_facing():
     from scipy.spatial.transform import Rotation
 
-    from glamr.video.export import _forward_distance
+    from glamr.video.world_view import _forward_distance
 
     # body axes in the z-up world: left = +y, up = +z, forward (body z) = +x
     R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])

@@ -1,4 +1,4 @@
-"""World-view video frames (glamr.video.export): drawn in place, the same picture as a full redraw."""
+"""World-view video frames (glamr.video.world_view): drawn in place, the same picture as a full redraw."""
 from __future__ import annotations
 
 import math
@@ -10,7 +10,7 @@ import pytest
 from glamr.body import SMPL_PARENTS
 from glamr.eval.results import ResultRecord
 from glamr.scenes.synthetic import look_at
-from glamr.video import export
+from glamr.video import world_view as wv
 
 matplotlib = pytest.importorskip("matplotlib")
 matplotlib.use("Agg")
@@ -41,25 +41,25 @@ def _full_redraw(fig, ax, ctx, f):
     joints = ctx["joints"]
     pel = joints[:, :, 0, :]
     ax.clear()
-    export._world_view_axes(ax, ctx)
+    wv._world_view_axes(ax, ctx)
     ax.plot(C[: f + 1, 0], C[: f + 1, 1], "-", color="k", lw=1.5)
     for g in range(0, f + 1, max(1, int(round(fps)))):
-        tri = export._frustum_xy(C[g], fwd[g], hfov, 0.08 * span)
+        tri = wv._frustum_xy(C[g], fwd[g], hfov, 0.08 * span)
         if tri is not None:
             ax.plot(tri[:, 0], tri[:, 1], "-", color="0.45", lw=0.8)
     for i in range(pel.shape[0]):
-        col = np.array(export.PALETTE[i % len(export.PALETTE)]) / 255
+        col = np.array(wv.PALETTE[i % len(wv.PALETTE)]) / 255
         xy = pel[i, : f + 1, :2]
         ok = np.isfinite(xy).all(-1)
         if ok.any():
             ax.plot(xy[ok, 0], xy[ok, 1], "-", color=col, lw=2)
             ax.plot(*xy[np.nonzero(ok)[0][0]], "o", color=col, ms=6)
-    tri = export._frustum_xy(C[f], fwd[f], hfov, 0.15 * span)
+    tri = wv._frustum_xy(C[f], fwd[f], hfov, 0.15 * span)
     ax.fill(tri[:, 0], tri[:, 1], color="k", alpha=0.25)
     for i in range(joints.shape[0]):
         jf = joints[i, f]
         if np.isfinite(jf).all():
-            col = np.array(export.PALETTE[i % len(export.PALETTE)]) / 255
+            col = np.array(wv.PALETTE[i % len(wv.PALETTE)]) / 255
             for j, p in enumerate(SMPL_PARENTS):
                 if p >= 0:
                     ax.plot([jf[p, 0], jf[j, 0]], [jf[p, 1], jf[j, 1]], "-", color=col, lw=1.5)
@@ -72,11 +72,11 @@ def test_frames_drawn_in_place_match_a_full_redraw():
     import matplotlib.pyplot as plt
 
     scene, res = _tiny()
-    fig, ax, ctx = export._world_view_figure(scene, res, size_px=240)
-    fast = [img.copy() for img in export._world_view_frames(fig, ax, ctx)]
+    fig, ax, ctx = wv._world_view_figure(scene, res, size_px=240)
+    fast = [img.copy() for img in wv._world_view_frames(fig, ax, ctx)]
     plt.close(fig)
     assert len(fast) == scene.num_frames
-    fig, ax, ctx = export._world_view_figure(scene, res, size_px=240)
+    fig, ax, ctx = wv._world_view_figure(scene, res, size_px=240)
     for f in (0, 9, 21, 29):  # before/after person 1 enters, while hidden, the last frame
         ref = _full_redraw(fig, ax, ctx, f)
         assert fast[f].shape == ref.shape == (240, 240, 3)
@@ -93,7 +93,7 @@ def test_world_view_writes_png_and_mp4(tmp_path):
     from glamr.video.frames import probe_video, read_frames
 
     scene, res = _tiny()
-    s = export.render_world_view(scene, res, tmp_path / "w.png", tmp_path / "w.mp4", progress=False, size_px=240)
+    s = wv.render_world_view(scene, res, tmp_path / "w.png", tmp_path / "w.mp4", progress=False, size_px=240)
     assert (tmp_path / "w.png").stat().st_size > 0
     info = probe_video(tmp_path / "w.mp4")
     assert info.num_frames == scene.num_frames and (info.width, info.height) == (240, 240)
@@ -102,8 +102,8 @@ def test_world_view_writes_png_and_mp4(tmp_path):
     import matplotlib.pyplot as plt
 
     video, _ = read_frames(tmp_path / "w.mp4")
-    fig, ax, ctx = export._world_view_figure(scene, res, size_px=240)
-    frames = [img.copy() for img in export._world_view_frames(fig, ax, ctx)]
+    fig, ax, ctx = wv._world_view_figure(scene, res, size_px=240)
+    frames = [img.copy() for img in wv._world_view_frames(fig, ax, ctx)]
     plt.close(fig)
     for f in (0, 15, 29):  # the video holds these frames, up to the codec's loss
         assert np.abs(video[f].astype(int) - frames[f].astype(int)).mean() < 3.0

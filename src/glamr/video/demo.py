@@ -223,7 +223,7 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     from ..geometry.ground import align_scene_ground
     from ..optim.pipeline import Networks, optimize_from_config
     from ..scenes.record import load_scene, save_scene
-    from . import export
+    from . import export, scene3d, world_view
     from .frames import iter_frames, probe_video
     from .intrinsics import focal_for_video
     from .pose_fit import fit_scene
@@ -347,14 +347,14 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
                                                      draw=str(ex.draw)))
     world = None
     if ex.world_view:
-        world = export.render_world_view(scene, result, out / "world_view.png",
+        world = world_view.render_world_view(scene, result, out / "world_view.png",
                                          out / "world_view.mp4" if ex.world_view_video else None,
                                          progress=cfg.progress)
         files["world_view"] = str(out / "world_view.png")
         if ex.world_view_video:
             files["world_view_video"] = str(out / "world_view.mp4")
     if ex.viser:
-        files["viser"] = str(export.viser_scene(scene, result, out / "scene.viser", serve=False,
+        files["viser"] = str(scene3d.viser_scene(scene, result, out / "scene.viser", serve=False,
                                                 port=int(cfg.viser.port), mesh_body=mesh_body, draw=str(ex.draw)))
     timings["export"] = time.perf_counter() - t0
     reproj = export.reprojection_errors(scene, result)
@@ -369,7 +369,7 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     write_json_atomic(out / "summary.json", summary)
     _print_summary(summary)
     if cfg.viser.serve:
-        export.viser_scene(scene, result, None, serve=True, port=int(cfg.viser.port), mesh_body=mesh_body,
+        scene3d.viser_scene(scene, result, None, serve=True, port=int(cfg.viser.port), mesh_body=mesh_body,
                            draw=str(ex.draw))
     return summary
 

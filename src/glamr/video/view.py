@@ -34,7 +34,7 @@ def load_output(out_dir: str | os.PathLike) -> tuple[Any, Any]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from ..utils.errors import UserError
-    from . import export
+    from . import export, scene3d
 
     ap = argparse.ArgumentParser(prog="python -m glamr.video.view", description=__doc__.split("\n")[0])
     ap.add_argument("out_dir")
@@ -51,8 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         mesh_body = export.mesh_body_for(SkeletonBodyModel(), args.draw, args.cache_dir)
         if args.follow is not None and not 0 <= args.follow < len(scene.persons):
             raise UserError(f"--follow {args.follow}: the result has people 0..{len(scene.persons) - 1}")
-        export.viser_scene(scene, result, None, serve=True, port=args.port, mesh_body=mesh_body, draw=args.draw,
-                           follow=args.follow)
+        scene3d.viser_scene(scene, result, None, serve=True, port=args.port, mesh_body=mesh_body, draw=args.draw,
+                            follow=args.follow)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
