@@ -71,8 +71,7 @@ def test_non_finite_estimates_are_masked_on_load_with_counts(scene, tmp_path, ca
 
 def test_nan_shape_and_inf_keypoints_no_longer_corrupt_the_optimization(scene, tmp_path, tiny_ckpts, cfg_factory):
     from glamr.body import build_body_model
-    from glamr.optim.fitter import Stage
-    from glamr.optim.pipeline import MethodSpec, optimize_scene
+    from glamr.optim.pipeline import Networks, optimize_from_config
     from glamr.optimize import load_network
 
     p0, p1 = scene.persons
@@ -80,10 +79,10 @@ def test_nan_shape_and_inf_keypoints_no_longer_corrupt_the_optimization(scene, t
     v1 = np.flatnonzero(p1.vis)
     p1.kp2d[v1[:10], 3, 1] = np.inf
     sc = load_scene(_write_raw(scene, tmp_path / "bad.npz"))
-    cfg = cfg_factory("optimize", [f"infiller_ckpt={tiny_ckpts[0]}", f"traj_pred_ckpt={tiny_ckpts[1]}"])
+    cfg = cfg_factory("optimize", [f"infiller_ckpt={tiny_ckpts[0]}", f"traj_pred_ckpt={tiny_ckpts[1]}",
+                                   "optim.stages.warmup.iters=0", "optim.stages.main.iters=10", "min_visible_frames=1"])
     inf, traj = load_network(cfg, "infiller_ckpt"), load_network(cfg, "traj_pred_ckpt")
-    res, info = optimize_scene(sc, build_body_model(cfg.body), MethodSpec("glamr"), [Stage("main", iters=10)],
-                               inf, traj, min_visible=1, progress=False)
+    res, info = optimize_from_config(sc, Networks(build_body_model(cfg.body), inf, traj), cfg, "glamr", progress=False)
     assert not info["stopped"], info["stopped"]  # the optimization ran (not skipped by a non-finite loss)
     assert np.isfinite(res.T_w2c).all()
     for i, p in enumerate(sc.persons):
