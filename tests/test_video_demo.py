@@ -184,7 +184,8 @@ def _demo_cmd(tmp_path, ckpts, *args):
     import sys
 
     quiet = ["export.overlay=false", "export.world_view=false", "export.viser=false"]
-    return [sys.executable, "demo.py", *args, *_overrides(tmp_path, ckpts)[:-2], "progress=false", *quiet,
+    own = [o for o in _overrides(tmp_path, ckpts) if not o.startswith("out_dir=")]  # each video its own folder
+    return [sys.executable, "demo.py", *args, *own, *quiet,
             f"paths.log_dir={tmp_path}", f"hydra.run.dir={tmp_path}/run", f"hydra.sweep.dir={tmp_path}/sweep"]
 
 
