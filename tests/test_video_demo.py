@@ -115,11 +115,12 @@ def test_unreadable_file_is_one_line(tmp_path, capsys, tiny_ckpts):
 
 
 @pytest.mark.parametrize("setting, words", [("fov_deg=0", "fov_deg=0"), ("fov_deg=180", "fov_deg=180"),
-                                            ("focal=0", "focal=0"), ("focal=-5", "focal=-5")])
-def test_impossible_intrinsics_are_one_line(tmp_path, capsys, tiny_ckpts, setting, words):
+                                            ("focal=0", "focal=0"), ("focal=-5", "focal=-5"),
+                                            ("export.draw=meshes", "export.draw='meshes'")])
+def test_impossible_camera_or_drawing_settings_are_one_line(tmp_path, capsys, tiny_ckpts, setting, words):
     bad = tmp_path / "never_read.mp4"
     bad.write_bytes(b"not read: the settings are checked first")
-    code, err = _run_demo(capsys, [f"video={bad}", setting, *_overrides(tmp_path, tiny_ckpts)], tmp_path)
+    code, err = _run_demo(capsys, [f"video={bad}", *_overrides(tmp_path, tiny_ckpts), setting], tmp_path)
     assert code == 2 and len(err) == 1 and err[0].count(words) == 1 and "not a readable video" not in err[0]
 
 

@@ -178,8 +178,13 @@ def _capture_fps(cfg: Any, stream_fps: float) -> float:
     return fps
 
 
-def _check_intrinsics(cfg: Any) -> None:
-    """``fov_deg`` and ``focal`` as a camera can have them (one line naming the key otherwise)."""
+def _check_settings(cfg: Any) -> None:
+    """``fov_deg`` and ``focal`` as a camera can have them, ``export.draw`` one of the drawing modes (one line
+    naming the key otherwise), before any work."""
+    from .export import DRAW_MODES
+
+    if str(cfg.export.draw) not in DRAW_MODES:
+        raise UserError(f"export.draw={cfg.export.draw!r}: choose one of {list(DRAW_MODES)}")
     fov = float(cfg.fov_deg)
     if not (math.isfinite(fov) and 0.0 < fov < 180.0):
         raise UserError(f"fov_deg={cfg.fov_deg}: the camera's field of view along the longer image side, in degrees "
@@ -213,7 +218,7 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     from .detect import require_video_extra
 
     t_start = time.perf_counter()
-    _check_intrinsics(cfg)
+    _check_settings(cfg)
     require_video_extra()
 
     from ..body import build_body_model
@@ -334,7 +339,9 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     files: dict[str, Any] = {"tracks": str(tracks_path) if not cfg.scene else None, "scene": str(scene_path),
                              "result": str(result_path)}
     ex = cfg.export
-    mesh_body = export.mesh_body_for(body, str(ex.draw), cfg.paths.cache_dir)
+    # the mesh (its template is built once) only where something is drawn
+    draws = ex.overlay or ex.viser or cfg.viser.serve
+    mesh_body = export.mesh_body_for(body, str(ex.draw) if draws else "skeleton", cfg.paths.cache_dir)
     if ex.bvh:
         files["bvh"] = []
         for i, p in enumerate(scene.persons):
