@@ -34,7 +34,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 PY = sys.executable
-TIMEOUT_S = 150
+TIMEOUT_S = 100
 
 
 class Payload:
@@ -81,6 +81,11 @@ def build_shared(root: Path) -> dict:
     (sc,) = load_dataset(cfg.dataset, cfg.body)
     bvh = sorted((REPO.parent / "shared" / "data" / "bvh").rglob("*.bvh"))[0]
     return {"inf": inf, "traj": traj, "scene": sc.to_arrays(), "bvh_text": bvh.read_text(), "cache": root / "cache"}
+
+
+def _then(*effects_then_value):
+    """Run the side effects (already evaluated as arguments) and give the last value."""
+    return effects_then_value[-1]
 
 
 def opt_argv(d: Path, sh: dict, *extra: str, inf=None, traj=None) -> list:
@@ -265,14 +270,14 @@ CASES = [
     Case("opt/scene_object_array", scene_case(fps=np.array([1, "a"], dtype=object))),
     Case("opt/scene_object_payload", lambda d, sh: (opt_argv(d, sh, "dataset.scene_dir=" + str(write_scene(
         d, sh, meta=np.array([Payload(d / "PWNED")], dtype=object)))), {})),
-    Case("opt/scene_not_npz", lambda d, sh: ((d / "scenes").mkdir() or (d / "scenes" / "s.npz").write_text("x")
-                                             or opt_argv(d, sh, f"dataset.scene_dir={d}/scenes"), {})),
+    Case("opt/scene_not_npz", lambda d, sh: (_then((d / "scenes").mkdir(), (d / "scenes" / "s.npz").write_text("x"),
+                                                   opt_argv(d, sh, f"dataset.scene_dir={d}/scenes")), {})),
     Case("opt/scene_dir_missing", lambda d, sh: (opt_argv(d, sh, f"dataset.scene_dir={d}/nope"), {})),
     # optimize.py: outputs and settings
-    Case("opt/results_dir_is_file", lambda d, sh: ((d / "f").write_text("x") or
-                                                   opt_argv(d, sh, f"results_dir={d}/f"), {})),
-    Case("opt/results_dir_under_file", lambda d, sh: ((d / "f").write_text("x") or
-                                                      opt_argv(d, sh, f"results_dir={d}/f/results"), {})),
+    Case("opt/results_dir_is_file", lambda d, sh: (_then((d / "f").write_text("x"),
+                                                         opt_argv(d, sh, f"results_dir={d}/f")), {})),
+    Case("opt/results_dir_under_file", lambda d, sh: (_then((d / "f").write_text("x"),
+                                                            opt_argv(d, sh, f"results_dir={d}/f/results")), {})),
     Case("opt/negative_main_iters", lambda d, sh: (opt_argv(d, sh, "optim.stages.main.iters=-1"), {})),
     Case("opt/negative_warmup_iters", lambda d, sh: (opt_argv(d, sh, "optim.stages.warmup.iters=-5"), {})),
     Case("opt/dataset_fov0", lambda d, sh: (opt_argv(d, sh, "dataset.fov_deg=0"), {})),
@@ -291,7 +296,7 @@ CASES = [
     # evaluate.py
     Case("eval/no_results", lambda d, sh: (eval_argv(d), {})),
     Case("eval/results_missing", lambda d, sh: (eval_argv(d, f"results={d}/none"), {})),
-    Case("eval/results_is_file", lambda d, sh: ((d / "f").write_text("x") or eval_argv(d, f"results={d}/f"), {})),
+    Case("eval/results_is_file", lambda d, sh: (_then((d / "f").write_text("x"), eval_argv(d, f"results={d}/f")), {})),
     Case("eval/result_nan", eval_case(_nan_result)),
     Case("eval/result_not_npz", eval_case(lambda p: p.write_text("garbage"))),
     Case("eval/result_object_payload", eval_case(lambda p: np.savez(p, **{**dict(np.load(p)), "x": np.array(
@@ -321,11 +326,11 @@ CASES = [
     Case("prep/bvh_garbage", bvh_case({"a.bvh": lambda t: "hello\nworld\n"})),
     Case("prep/bvh_empty_folder", bvh_case({})),
     Case("prep/misspelt_key", bvh_case({"a.bvh": lambda t: t}, "data.fps_overide=30")),
-    Case("prep/smpl_payload", lambda d, sh: ((d / "smpl").mkdir() or [
+    Case("prep/smpl_payload", lambda d, sh: (_then((d / "smpl").mkdir(), [
         (d / "smpl" / f"SMPL_{g}.pkl").write_bytes(pickle.dumps({"v_template": Payload(d / "PWNED")}))
-        for g in ("NEUTRAL", "MALE", "FEMALE")] and [PY, "-m", "glamr.data.prepare", "body=smpl",
+        for g in ("NEUTRAL", "MALE", "FEMALE")], [PY, "-m", "glamr.data.prepare", "body=smpl",
         f"body.model_path={d}/smpl", "data.num_sequences=4", f"paths.log_dir={d}/logs",
-        f"paths.cache_dir={d}/cache"], {})),
+        f"paths.cache_dir={d}/cache"]), {})),
     # demo.py
     Case("demo/help", lambda d, sh: ([PY, "demo.py", "--help"], {}), "accept"),
     Case("demo/video_missing", demo_video("none.mp4")),
@@ -363,7 +368,10 @@ def run_case(case: Case, sh: dict, base: Path) -> Outcome:
     d.mkdir(parents=True)
     outside = base.parent / "outside"
     before_outside = _snapshot(base.parent) - _snapshot(base)
-    argv, extra = case.build(d, sh)
+    try:
+        argv, extra = case.build(d, sh)
+    except Exception as e:  # the catalogue's own bug, not the project's
+        return Outcome(case.name, "other", -1, f"harness: {type(e).__name__}: {e}", 0.0)
     argv = [str(a) for a in argv]
     if not any(a.startswith("hydra.run.dir=") for a in argv) and "--help" not in argv:
         argv.append(f"hydra.run.dir={d}/hydra")
@@ -378,7 +386,8 @@ def run_case(case: Case, sh: dict, base: Path) -> Outcome:
         rc, out, err = -9, (e.stdout or b"").decode(errors="replace") if isinstance(e.stdout, bytes) else (
             e.stdout or ""), "timed out"
     secs = time.time() - t0
-    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    # log records ("[date][logger][LEVEL] - ...", e.g. a skipped file's warning) are not the error's lines
+    lines = [ln for ln in err.strip().splitlines() if ln.strip() and not ln.startswith("[20")]
     line = lines[-1] if lines else (out.strip().splitlines() or [""])[-1]
     written = _snapshot(d) - inputs
     notes = []
@@ -430,9 +439,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--only", default="")
+    ap.add_argument("--exclude", default="", help="comma-separated substrings of case names to leave out")
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
     a = ap.parse_args()
-    cases = [c for c in CASES if a.only in c.name]
+    cases = [c for c in CASES if a.only in c.name and not any(x and x in c.name for x in a.exclude.split(","))]
+    # round-robin over the entry points, so that a cut-short run still covers every one
+    groups: dict = {}
+    for c in cases:
+        groups.setdefault(c.name.split("/")[0], []).append(c)
+    cases = [g[i] for i in range(max(map(len, groups.values()), default=0)) for g in groups.values() if i < len(g)]
     tmp = Path(tempfile.mkdtemp(prefix="glamr_hostile_"))
     base = tmp / "cases"
     base.mkdir()
@@ -444,12 +459,16 @@ def main() -> int:
         subprocess.run([PY, "optimize.py", *opt_argv(tmp / "warm", sh)[2:], "optim.stages.main.iters=0",
                         "optim.stages.warmup.iters=0", f"hydra.run.dir={tmp}/warm/h"],
                        cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
-        with ThreadPoolExecutor(max_workers=a.jobs) as ex:
-            outs = list(ex.map(lambda c: run_case(c, sh, base), cases))
-        print(f"{'case':40s} {'outcome':10s} {'rc':>3s} {'s':>5s}  line")
-        for o in outs:
+        print(f"{'case':40s} {'outcome':10s} {'rc':>3s} {'s':>5s}  line", flush=True)
+
+        def one(c):
+            o = run_case(c, sh, base)
             extra = f" [{'; '.join(o.notes)}]" if o.notes else ""
-            print(f"{o.name:40s} {o.kind:10s} {o.rc:3d} {o.seconds:5.1f}  {o.line[:150]}{extra}")
+            print(f"{o.name:40s} {o.kind:10s} {o.rc:3d} {o.seconds:5.1f}  {o.line[:150]}{extra}", flush=True)
+            return o
+
+        with ThreadPoolExecutor(max_workers=a.jobs) as ex:
+            outs = list(ex.map(one, cases))
         tot = {k: sum(o.kind == k for o in outs) for k in KINDS}
         print()
         print("| tried | " + " | ".join(KINDS) + " |")
