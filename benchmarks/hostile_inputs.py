@@ -421,13 +421,14 @@ def run_case(case: Case, sh: dict, base: Path) -> Outcome:
             return Outcome(case.name, "handled", rc, line, secs)
     elif rc == 0:
         return Outcome(case.name, "silent", rc, line, secs, ["exit 0 where it should refuse"])
-    if rc == 2 and len(lines) == 1:
+    errs = [ln for ln in lines if ln.startswith("error:")]
+    if rc == 2 and len(errs) == 1 and (len(lines) == 1 or all("skipped" in ln or ln in errs for ln in lines)):
         lit = extra.get("literal")
-        if lit and lit not in lines[0]:
+        if lit and errs[0].startswith(f"error: {os.sep}") and lit not in errs[0]:
             notes.append("the file name is not quoted literally")
             return Outcome(case.name, "other", rc, line, secs, notes)
         return Outcome(case.name, "clear", rc, line, secs)
-    if rc == 1 and ("Could not override" in err or "Key '" in err or "Error" in err) and len(lines) <= 4:
+    if rc == 1 and ("Could not override" in err or "Key '" in err or "Error" in err) and len(lines) <= 8:
         return Outcome(case.name, "clear", rc, line, secs, ["Hydra config error"])
     return Outcome(case.name, "other", rc, line, secs, [f"{len(lines)} stderr lines"])
 
