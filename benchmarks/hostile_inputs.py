@@ -89,8 +89,10 @@ def _then(*effects_then_value):
 
 
 def opt_argv(d: Path, sh: dict, *extra: str, inf=None, traj=None) -> list:
+    synth = [] if "dataset=3dpw" in extra else ["dataset.num_sequences=1", "dataset.seconds=[3.0,3.0]",
+                                                 "dataset.people=[1,1]"]
     return [PY, "optimize.py", f"infiller_ckpt={inf or sh['inf']}", f"traj_pred_ckpt={traj or sh['traj']}",
-            "dataset.num_sequences=1", "dataset.seconds=[3.0,3.0]", "dataset.people=[1,1]", "run=[glamr]",
+            *synth, "run=[glamr]",
             "optim=fast", "progress=false", f"paths.log_dir={d}/logs", f"paths.cache_dir={sh['cache']}",
             f"results_dir={d}/logs/results", *extra]
 
@@ -396,7 +398,8 @@ def run_case(case: Case, sh: dict, base: Path) -> Outcome:
     for p, data in protect.items():
         if not p.exists() or p.read_bytes() != data:
             return Outcome(case.name, "data lost", rc, line, secs, [f"{p.name} changed"])
-    new_outside = (_snapshot(base.parent) - _snapshot(base)) - before_outside - {outside}
+    new_outside = {p for p in (_snapshot(base.parent) - _snapshot(base)) - before_outside
+                   if sh["cache"] not in p.parents}  # the shared scene cache is every case's
     home_lit = Path(os.environ.get("HOME", "/root")) / ".mp4"
     stray = [p for p in written if "logs" not in p.relative_to(d).parts[:1] and "hydra" not in
              p.relative_to(d).parts[:1] and "cache" not in p.relative_to(d).parts[:1]
