@@ -154,6 +154,7 @@ def test_bad_scene_file_through_evaluate_is_one_line_exit_2(scene, tmp_path):
     ("dataset.fov_deg=0", r"dataset.fov_deg=0.0: set the camera's horizontal field of view"),
     ("dataset.fps=0", r"dataset.fps=0.0: set a positive frame rate"),
     ("dataset.image_size=[0,720]", r"dataset.image_size=\[0, 720\]"),
+    ("dataset.num_sequences=-1", r"dataset.num_sequences=-1: set how many scenes to generate"),
 ])
 def test_bad_dataset_values_are_named(cfg_factory, override, match):
     from glamr.scenes.datasets import load_dataset

@@ -88,6 +88,9 @@ def _check_values(cfg: DictConfig) -> None:
     fov = cfg.get("fov_deg")
     if fov is not None and not 0.0 < float(fov) < 180.0:
         raise UserError(f"dataset.fov_deg={fov}: set the camera's horizontal field of view in degrees, in (0, 180)")
+    n = cfg.get("num_sequences")
+    if n is not None and int(n) < 1:
+        raise UserError(f"dataset.num_sequences={n}: set how many scenes to generate, a whole number >= 1")
     size = cfg.get("image_size")
     if size is not None and (len(size) != 2 or min(int(v) for v in size) <= 0):
         raise UserError(f"dataset.image_size={list(size)}: set [width, height] in pixels, both positive")
