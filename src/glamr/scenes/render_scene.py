@@ -16,7 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..video.render import import_pyrender
+from ..video.render import offscreen_scene
 
 __all__ = ["Prop", "WorldRenderer", "ground_texture", "part_labels", "PART_NAMES"]
 
@@ -78,21 +78,10 @@ class WorldRenderer:
                  ground_size: float, tile_m: float, texture_px: int, sky: Sequence[float], seed: int) -> None:
         import trimesh
 
-        from ..utils.errors import UserError
-
-        pr = import_pyrender()
-        self._pr = pr
         self.width, self.height = int(width), int(height)
-        K = np.asarray(K, np.float64)
-        try:
-            self.renderer = pr.OffscreenRenderer(self.width, self.height)
-        except Exception as e:  # noqa: BLE001 - EGL/Mesa missing: say which libraries
-            raise UserError(f"headless rendering failed ({type(e).__name__}: {e}); install Mesa's EGL "
-                            "(Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) and keep "
-                            "PYOPENGL_PLATFORM=egl") from None
-        self.scene = pr.Scene(bg_color=[*sky[:3], 1.0], ambient_light=[0.45, 0.45, 0.45])
-        cam = pr.IntrinsicsCamera(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], znear=0.05, zfar=300.0)
-        self.cam_node = self.scene.add(cam, pose=np.eye(4))
+        pr, self.renderer, self.scene, self.cam_node = offscreen_scene(width, height, K, [*sky[:3], 1.0], 0.45,
+                                                                       0.05, 300.0)
+        self._pr = pr
         sun = np.eye(4)  # light travelling down and sideways (pyrender lights shine along their -z)
         a, b = 0.9, 0.5
         Rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])

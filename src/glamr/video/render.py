@@ -13,7 +13,7 @@ import numpy as np
 
 from ..utils.errors import UserError
 
-__all__ = ["MeshRenderer", "composite", "import_pyrender"]
+__all__ = ["MeshRenderer", "composite", "import_pyrender", "offscreen_scene"]
 
 #: OpenCV camera (x right, y down, z forward) -> OpenGL camera (x right, y up, z backward)
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -31,23 +31,31 @@ def import_pyrender():
     return pyrender
 
 
+def offscreen_scene(width: int, height: int, K: np.ndarray, background: Sequence[float], ambient: float,
+                    znear: float, zfar: float):
+    """``(pyrender, renderer, scene, camera node)``: a headless ``width x height`` renderer and a scene with an
+    intrinsics camera ``K (3, 3)`` (the camera node's pose is set per frame); one line when EGL is missing."""
+    pr = import_pyrender()
+    K = np.asarray(K, np.float64)
+    try:
+        renderer = pr.OffscreenRenderer(int(width), int(height))
+    except Exception as e:  # noqa: BLE001 - EGL/Mesa missing: say which libraries
+        raise UserError(f"headless rendering failed ({type(e).__name__}: {e}); install Mesa's EGL "
+                        "(Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) and keep "
+                        "PYOPENGL_PLATFORM=egl") from None
+    scene = pr.Scene(bg_color=list(background), ambient_light=[ambient] * 3)
+    cam = pr.IntrinsicsCamera(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], znear=znear, zfar=zfar)
+    return pr, renderer, scene, scene.add(cam, pose=np.eye(4))
+
+
 class MeshRenderer:
     """Offscreen renderer of ``width x height`` images through intrinsics ``K (3, 3)``."""
 
     def __init__(self, width: int, height: int, K: np.ndarray, znear: float = 0.05, zfar: float = 200.0) -> None:
-        pr = import_pyrender()
-        self._pr = pr
         self.width, self.height = int(width), int(height)
-        K = np.asarray(K, np.float64)
-        try:
-            self.renderer = pr.OffscreenRenderer(self.width, self.height)
-        except Exception as e:  # noqa: BLE001 - EGL/Mesa missing: say which libraries
-            raise UserError(f"headless rendering failed ({type(e).__name__}: {e}); install Mesa's EGL "
-                            "(Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) and keep "
-                            "PYOPENGL_PLATFORM=egl") from None
-        self.scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[0.35, 0.35, 0.35])
-        cam = pr.IntrinsicsCamera(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], znear=znear, zfar=zfar)
-        self.cam_node = self.scene.add(cam, pose=np.eye(4))
+        pr, self.renderer, self.scene, self.cam_node = offscreen_scene(width, height, K, [0.0, 0.0, 0.0, 0.0], 0.35,
+                                                                       znear, zfar)
+        self._pr = pr
         self.head_light = self.scene.add(pr.DirectionalLight(color=np.ones(3), intensity=1.6), pose=np.eye(4))
         key = np.eye(4)
         key[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]) @ np.array(
