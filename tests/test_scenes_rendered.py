@@ -142,7 +142,7 @@ def test_bad_front_end_is_one_line(tmp_path):
 def test_association_by_box_overlap_counts_identity_switches():
     from types import SimpleNamespace
 
-    from glamr.scenes.rendered import associate
+    from glamr.scenes.front_end import associate
 
     F = 6
     a = np.array([[0, 0, 10, 20]] * F, np.float32)  # person 0 stands left, person 1 right

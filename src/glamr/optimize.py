@@ -165,7 +165,7 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
         print(f"metrics: {md}")
         summary["report"] = report
     if cfg.evaluate and n == 1 and str(cfg.dataset.name) == "rendered":  # the video front end's own numbers
-        from .scenes.rendered import front_end_markdown, front_end_report
+        from .scenes.front_end import front_end_markdown, front_end_report
 
         fe = front_end_report(scenes, results_dir, list(methods))
         with output_key("results_dir"):
