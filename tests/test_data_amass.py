@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import warnings
 
 import numpy as np
 import pytest
@@ -51,14 +50,14 @@ def amass_root(tmp_path):
     return make_root(tmp_path / "amass")
 
 
-def test_amass_splits_resampling_and_bad_files(amass_root):
+def test_amass_splits_resampling_and_bad_files(amass_root, caplog):
     body = SkeletonBodyModel()
     report = LoadReport()
-    with warnings.catch_warnings(record=True) as w:
-        warnings.simplefilter("always")
+    with caplog.at_level("WARNING"):
         splits = load_source({"source": "amass", "root": str(amass_root), "val_fraction": 0.0}, body, report,
                              progress=False)
-    msgs = [str(x.message) for x in w]
+    msgs = [r.getMessage() for r in caplog.records if r.getMessage().endswith("; skipped")]
+    assert len(msgs) == 3
     # one warning per bad file, naming file and key
     assert len(report.skipped) == 3 and report.files == 10
     assert any("corrupt_poses.npz" in m and "not a readable" in m for m in msgs)
@@ -91,24 +90,27 @@ def test_slerp_resampling_matches_rotation_midpoints(tmp_path):
     np.testing.assert_allclose(seq.body_pose[5].reshape(-1)[:63], raw[10, 3:66], atol=1e-5)  # 30 fps frame 5 = 60 fps frame 10
 
 
-def test_no_valid_sequence_is_a_clear_error(tmp_path):
+def test_no_valid_sequence_is_a_clear_error(tmp_path, caplog):
     root = tmp_path / "bad"
     (root / "X").mkdir(parents=True)
     (root / "X" / "a_poses.npz").write_bytes(b"garbage")
-    with pytest.warns(RuntimeWarning, match="a_poses.npz"):
-        with pytest.raises(UserError, match=r"no usable motion sequence .*1 skipped; first: .*a_poses.npz: not a readable"):
-            load_source({"source": "amass", "root": str(root)}, SkeletonBodyModel(), progress=False)
+    with caplog.at_level("WARNING"), pytest.raises(UserError, match=r"no usable motion sequence .*1 skipped; "
+                                                                     r"first: .*a_poses.npz: not a readable"):
+        load_source({"source": "amass", "root": str(root)}, SkeletonBodyModel(), progress=False)
+    assert [r.getMessage() for r in caplog.records].count(f"{root / 'X' / 'a_poses.npz'}: not a readable "
+                                                           f"AMASS .npz") <= 1 and "a_poses.npz" in caplog.text
     with pytest.raises(UserError, match=r"data.root=.*https://amass.is.tue.mpg.de/"):
         load_source({"source": "amass", "root": str(tmp_path / "missing")}, SkeletonBodyModel(), progress=False)
 
 
-def test_prepare_cli_amass_cache_skip_and_rebuild(amass_root, cfg_factory, capsys):
+def test_prepare_cli_amass_cache_skip_and_rebuild(amass_root, cfg_factory, capsys, caplog):
     from glamr.data.cache import load_split
     from glamr.data.prepare import run
 
     cfg = cfg_factory("prepare", ["data=amass", f"data.root={amass_root}"])
-    with pytest.warns(RuntimeWarning):
+    with caplog.at_level("WARNING"):
         folder = run(cfg)
+    assert caplog.text.count("skipped") >= 3
     out = capsys.readouterr().out
     assert "3 file(s) skipped" in out
     test = load_split(f"{folder}/test.npz")
@@ -118,8 +120,7 @@ def test_prepare_cli_amass_cache_skip_and_rebuild(amass_root, cfg_factory, capsy
     assert os.stat(f"{folder}/train.npz").st_mtime_ns == mtime
     # a source file changes -> rebuilt
     write_amass(amass_root / "CMU" / "01" / "01_01_poses.npz", seed=11, T=360)
-    with pytest.warns(RuntimeWarning):
-        run(cfg)
+    run(cfg)
     assert os.stat(f"{folder}/train.npz").st_mtime_ns != mtime
     train = load_split(f"{folder}/train.npz")
     assert 90 in train.lengths.tolist()

@@ -95,8 +95,10 @@ def test_amass_datamodule_with_bad_files(cfg_factory, tmp_path, caplog):
     root = make_root(tmp_path / "amass")
     cfg = cfg_factory("prepare", ["data=amass", f"data.root={root}", "data.window=30", "data.batch_size=4"])
     dm = hydra.utils.instantiate(cfg.data, _recursive_=False)
-    with pytest.warns(RuntimeWarning):
+    with caplog.at_level("WARNING"):
         dm.prepare_data()
+    assert caplog.text.count("; skipped") == 3  # one line per bad file
+    caplog.clear()
     with caplog.at_level("WARNING"):
         dm.setup()
     assert "3 of 10 file(s) were skipped" in caplog.text and len(dm.skipped_files) == 3

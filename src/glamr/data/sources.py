@@ -54,10 +54,7 @@ class LoadReport:
 
     def skip(self, path: Any, key: str, why: str) -> None:
         msg = f"{path}: {('key ' + repr(key) + ': ') if key else ''}{why}; skipped"
-        log.warning(msg)
-        import warnings
-
-        warnings.warn(msg, RuntimeWarning, stacklevel=3)
+        log.warning(msg)  # once, on the console through the application's logging
         self.skipped.append((str(path), f"{key}: {why}" if key else why))
 
 
