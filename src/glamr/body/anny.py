@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 from ..utils.errors import UserError
-from .base import BodyModel, BodyOutput, forward_kinematics
+from .base import BodyModel, BodyOutput
 from .joints import JOINT_INDEX, NUM_JOINTS, SMPL_JOINT_NAMES, SMPL_PARENTS
 from .skeleton import NEUTRAL_HEIGHT, SkeletonBodyModel
 
@@ -371,11 +371,7 @@ class AnnyBodyModel(BodyModel):
         betas: torch.Tensor | None = None,
         transl: torch.Tensor | None = None,
     ) -> BodyOutput:
-        local, _, betas, transl, batch = self._prepare(body_pose, global_orient, betas, transl)
-        rest = self.rest_joints(betas).to(local.dtype)
-        joints, rots = forward_kinematics(local, rest)
-        if transl is not None:
-            joints = joints + transl[..., None, :]
+        joints, rots, rest, local, betas, batch = self._pose_joints(body_pose, global_orient, betas, transl)
 
         def skin() -> torch.Tensor:  # blended transforms: x = sum_j w_j (R_j (v - J_j) + G_j)
             trans = joints - (rots @ rest.expand(*batch, NUM_JOINTS, 3)[..., None]).squeeze(-1)

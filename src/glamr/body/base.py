@@ -104,6 +104,17 @@ class BodyModel(nn.Module):
         """Rest-pose joints ``(..., 24, 3)`` for shape ``betas`` ``(..., num_betas)``."""
         raise NotImplementedError
 
+    def _pose_joints(self, body_pose: torch.Tensor, global_orient: torch.Tensor | None,
+                     betas: torch.Tensor | None, transl: torch.Tensor | None):
+        """Forward kinematics on the model's rest joints: ``(joints (..., 24, 3), global rotations
+        (..., 24, 3, 3), rest joints, local rotations, betas, batch shape)``; ``transl`` added to the joints."""
+        local, _, betas, transl, batch = self._prepare(body_pose, global_orient, betas, transl)
+        rest = self.rest_joints(betas).to(local.dtype)
+        joints, rots = forward_kinematics(local, rest)
+        if transl is not None:
+            joints = joints + transl[..., None, :]
+        return joints, rots, rest, local, betas, batch
+
     def _prepare(
         self,
         body_pose: torch.Tensor,

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import BodyModel, BodyOutput, forward_kinematics
+from .base import BodyModel, BodyOutput
 from .joints import JOINT_INDEX, SMPL_JOINT_NAMES, SMPL_PARENTS
 
 __all__ = ["SkeletonBodyModel", "NEUTRAL_HEIGHT", "NEUTRAL_PROPORTIONS"]
@@ -117,9 +117,5 @@ class SkeletonBodyModel(BodyModel):
         betas: torch.Tensor | None = None,
         transl: torch.Tensor | None = None,
     ) -> BodyOutput:
-        local, _, betas, transl, batch = self._prepare(body_pose, global_orient, betas, transl)
-        rest = self.rest_joints(betas).to(local.dtype)
-        joints, rots = forward_kinematics(local, rest)
-        if transl is not None:
-            joints = joints + transl[..., None, :]
+        joints, rots, *_ = self._pose_joints(body_pose, global_orient, betas, transl)
         return BodyOutput(joints=joints, vertices=None, global_rots=rots)
