@@ -1,5 +1,5 @@
 # @package _global_
-# Motion infiller trained in a few minutes on a 2-core CPU on the embedded synthetic motion:
+# Motion infiller trained in about 7 minutes on an idle 2-core CPU on the embedded synthetic motion:
 #   python train.py experiment=infiller_cpu
 # This file shrinks the paper-sized network (conf/model/infiller.yaml; same architecture) and sets a
 # schedule of ~1,000 steps. The paper's sizes and schedule: experiment=infiller_paper (GPU).

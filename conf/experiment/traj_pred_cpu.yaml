@@ -1,5 +1,5 @@
 # @package _global_
-# Trajectory predictor trained in a few minutes on a 2-core CPU on the embedded synthetic motion:
+# Trajectory predictor trained in about 6.5 minutes on an idle 2-core CPU on the embedded synthetic motion:
 #   python train.py experiment=traj_pred_cpu
 # This file shrinks the hidden sizes of the paper-sized network (conf/model/traj_pred.yaml; same
 # architecture, two BiLSTM layers per block) and, for the short schedule, raises the learning rate from the
