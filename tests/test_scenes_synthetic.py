@@ -121,7 +121,9 @@ def test_track_span(cfg_factory):
     motions = [walk_motion(300, 1), walk_motion(200, 2)]
     out = {}
     for span in ("visible", "scene"):
-        cfg = cfg_factory("evaluate", [f"dataset.track_span={span}", "dataset.camera.modes=[pan]", "results=unused"])
+        # people walking freely from a camera further off: someone is out of view at the start or the end
+        cfg = cfg_factory("evaluate", [f"dataset.track_span={span}", "dataset.camera.modes=[pan]", "results=unused",
+                                       "dataset.camera.person_range=null", "dataset.camera.distance=[4.0,8.0]"])
         out[span] = generate_scene(motions, "s", cfg.dataset, SkeletonBodyModel(), np.random.default_rng(5),
                                    num_frames=300)
     for full, cut in zip(out["scene"].persons, out["visible"].persons):
@@ -139,3 +141,122 @@ def test_track_span(cfg_factory):
 
     with pytest.raises(UserError, match="dataset.track_span"):
         generate_scene(motions, "s", bad.dataset, SkeletonBodyModel(), np.random.default_rng(5), num_frames=300)
+
+
+# ---------------------------------------------------------------- people kept in range, visibility, summary
+def _ground_distance(sc):
+    """Camera-pelvis ground distance (m) of every person on all their frames (track_span=scene)."""
+    R, t = sc.gt_T_w2c[:, :3, :3], sc.gt_T_w2c[:, :3, 3]
+    centre = -np.einsum("fji,fj->fi", R, t)
+    return [np.linalg.norm(p.gt_joints[:, 0, :2] - centre[p.frames, :2], axis=-1) for p in sc.persons]
+
+
+def _walkers(cfg_factory, overrides, seed=3, frames=900):
+    cfg = cfg_factory("evaluate", ["dataset.track_span=scene", "dataset.camera.jitter_prob=0.0", "results=unused",
+                                   *overrides])
+    motions = [walk_motion(frames, seed, speed=1.3), walk_motion(frames, seed + 1, speed=1.3)]
+    return generate_scene(motions, "r", cfg.dataset, SkeletonBodyModel(), np.random.default_rng(seed),
+                          num_frames=frames)
+
+
+def test_person_range_keeps_walkers_near_the_camera(cfg_factory):
+    """30 s of two people walking straight on: steered, they stay in [min, max] of the camera on nearly all
+    frames; with dataset.camera.person_range=null they walk 15 m+ away; steer_deg_per_s=0 steers nobody."""
+    pan = ["dataset.camera.modes=[pan]", "dataset.camera.distance=[4.0,4.0]"]
+    kept = _walkers(cfg_factory, [*pan, "dataset.camera.person_range=[3.0,7.0]"])
+    free = _walkers(cfg_factory, [*pan, "dataset.camera.person_range=null"])
+    still = _walkers(cfg_factory, [*pan, "dataset.camera.person_range=[3.0,7.0]", "dataset.camera.steer_deg_per_s=0"])
+    d_kept = np.concatenate(_ground_distance(kept))
+    assert np.percentile(d_kept, 95) < 7.5 and d_kept.max() < 9.0
+    assert ((d_kept > 2.0) & (d_kept < 8.0)).mean() > 0.95
+    assert np.concatenate(_ground_distance(free)).max() > 15.0
+    for a, b in zip(free.persons, still.persons):
+        np.testing.assert_array_equal(a.gt_trans, b.gt_trans)
+    assert max(kept.meta["steered_deg"]) > 90 and free.meta["steered_deg"] == [0.0, 0.0]
+    # no teleporting: per-frame steps no longer than the unsteered motion's, heading turns at most the steer rate
+    for k, f in zip(kept.persons, free.persons):
+        step_k = np.linalg.norm(np.diff(k.gt_joints[:, 0, :2], axis=0), axis=-1)
+        step_f = np.linalg.norm(np.diff(f.gt_joints[:, 0, :2], axis=0), axis=-1)
+        assert step_k.max() <= step_f.max() + 1e-4
+        Rk = aa_to_matrix(torch.as_tensor(k.gt_root_orient, dtype=torch.float64))
+        Rf = aa_to_matrix(torch.as_tensor(f.gt_root_orient, dtype=torch.float64))
+        extra = Rk @ Rf.transpose(-1, -2)  # the steering yaw per frame
+        yaw = np.unwrap(np.arctan2(extra[:, 1, 0].numpy(), extra[:, 0, 0].numpy()))
+        assert np.degrees(np.abs(np.diff(yaw))).max() <= 45.0 / 30.0 + 1e-3
+        np.testing.assert_array_equal(k.gt_body_pose, f.gt_body_pose)
+
+
+def test_group_radius_keeps_people_together(cfg_factory):
+    """With a wide camera range only cohesion steers: group_radius=2 keeps the pair close, null lets it part."""
+    wide = ["dataset.camera.modes=[pan]", "dataset.camera.person_range=[0.0,200.0]"]
+    apart = _walkers(cfg_factory, [*wide, "dataset.camera.group_radius=null"], seed=7)
+    close = _walkers(cfg_factory, [*wide, "dataset.camera.group_radius=2.0"], seed=7)
+    def pair(sc):
+        return np.linalg.norm(sc.persons[0].gt_joints[:, 0, :2] - sc.persons[1].gt_joints[:, 0, :2], axis=-1)
+
+    assert pair(apart).max() > 10.0
+    assert np.percentile(pair(close), 95) < 4.0
+
+
+def test_person_range_must_be_an_interval(cfg_factory):
+    import pytest
+
+    from glamr.utils.errors import UserError
+
+    with pytest.raises(UserError, match=r"dataset.camera.person_range"):
+        _walkers(cfg_factory, ["dataset.camera.person_range=[6.0,2.0]"], frames=60)
+
+
+def test_visible_in_image_by_construction():
+    from glamr.scenes.visibility import visible_in_image
+
+    size = (1280, 720)
+    boxes = np.array([[600, 200, 700, 500],    # 300 px tall, well inside
+                      [600, 300, 640, 380],    # 80 px tall: too small
+                      [1230, 200, 1280, 500],  # touches the right border: 16 of its 50 px in the margin
+                      [4, 200, 104, 500]])     # left edge 4 px from the border, 12 px of 100 in the margin
+    np.testing.assert_array_equal(visible_in_image(boxes, size, 0.8, 16.0, 100.0), [True, False, False, True])
+    np.testing.assert_array_equal(visible_in_image(boxes, size, 0.95, 16.0, 100.0), [True, False, False, False])
+    np.testing.assert_array_equal(visible_in_image(boxes, size, 0.8, 0.0, 0.0), [True, True, True, True])
+
+
+def test_min_height_and_border_margin_reach_visibility(cfg_factory):
+    """dataset.min_height_px and dataset.border_margin_px, composed: each hides frames the defaults show."""
+    base = ["dataset.camera.modes=[pan]", "dataset.camera.distance=[6.0,6.0]", "dataset.min_visible_fraction=0.0"]
+    def vis(extra):
+        return np.concatenate([p.vis for p in _walkers(cfg_factory, [*base, *extra], frames=300).persons])
+
+    v0 = vis([])
+    assert v0.mean() > 0.5
+    tall = vis(["dataset.min_height_px=400"])  # 6 m away a person is about 320 px tall
+    assert tall.mean() < 0.5 * v0.mean() and not (tall & ~v0).any()
+    margin = vis(["dataset.border_margin_px=300"])
+    assert margin.mean() < v0.mean() and not (margin & ~v0).any()
+
+
+def test_summary_reports_the_distributions(cfg_factory, capsys):
+    """index.json keeps the split's summary; python -m glamr.scenes.summary prints it for a folder."""
+    import json
+
+    from glamr.scenes.summary import format_summary, main, split_summary
+
+    cfg = cfg_factory("evaluate", ["dataset.num_sequences=2", "dataset.seconds=[8.0,8.0]", "dataset.people=[2,2]",
+                                   "results=unused"])
+    folder = prepare_scenes(cfg.dataset, cfg.body, motion_fn=walk_fn)
+    scenes = load_dataset(cfg.dataset, cfg.body, motion_fn=walk_fn)
+    saved = json.loads((folder / "index.json").read_text())["summary"]
+    s = split_summary(scenes)
+    assert saved["camera_person_m"]["p50"] == s["camera_person_m"]["p50"] and s["scenes"] == 2 and s["people"] == 4
+    vis = np.concatenate([p.vis for sc in scenes for p in sc.persons])
+    assert s["camera_person_m"]["n"] == s["height_px"]["n"] == int(vis.sum())
+    assert 2.0 < s["camera_person_m"]["p5"] <= s["camera_person_m"]["p50"] <= s["camera_person_m"]["p95"] < 12.0
+    assert s["height_px"]["min"] >= 100.0 and 0 < s["pair_m"]["n"] <= s["camera_person_m"]["n"] / 2
+    assert 0.1 <= s["visible_fraction"]["min"] <= s["visible_fraction"]["max"] <= 1.0
+    text = format_summary(s)
+    for label in ("camera-person distance m", "pair distance m", "person height px", "visible fraction", "p95",
+                  "beyond 10 m"):
+        assert label in text
+    assert main([str(folder)]) == 0
+    assert capsys.readouterr().out.strip() == text
+    assert main([str(folder / "nothing")]) == 2
+    assert "no scene .npz files" in capsys.readouterr().err

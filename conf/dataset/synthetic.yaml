@@ -3,6 +3,9 @@
 # source). Motions: the synthetic generator, or the `data` source when one is given (data=bvh|amass).
 # Smaller split: dataset.num_sequences=4; estimator noise: estimator@dataset.estimator=clean|realistic|hard;
 # Dynamic-H36M-style occlusion window: dataset.window.enabled=true.
+# People are steered to stay within dataset.camera.person_range of the camera and group_radius of each other
+# (null: they walk freely); visible means min_height_px tall and inside the image by border_margin_px
+# (defaults: glamr/config/dataset.py). Print a split's distances and sizes: python -m glamr.scenes.summary DIR.
 defaults:
   - synthetic_schema
   - /estimator@estimator: realistic
@@ -25,7 +28,7 @@ min_visible_fraction: 0.1
 track_span: visible
 camera:
   modes: [pan, dolly, orbit]
-  distance: [4.0, 8.0]
+  distance: [3.0, 6.0]
   height: [1.0, 2.0]
   follow: switch
   switch_seconds: [4.0, 10.0]

@@ -50,7 +50,7 @@ class WindowConfig:
 @dataclass
 class CameraMotionConfig:
     modes: list[str] = field(default_factory=lambda: ["pan", "dolly", "orbit"])  # also: static
-    distance: list[float] = field(default_factory=lambda: [4.0, 8.0])  # m from the people, sampled
+    distance: list[float] = field(default_factory=lambda: [3.0, 6.0])  # m from the followed person, sampled
     height: list[float] = field(default_factory=lambda: [1.0, 2.0])  # camera height (m)
     follow: str = "switch"  # switch: follow one person at a time; group: their centroid
     switch_seconds: list[float] = field(default_factory=lambda: [4.0, 10.0])
@@ -59,6 +59,11 @@ class CameraMotionConfig:
     jitter_prob: float = 0.5  # probability of hand-held jitter
     jitter_deg: float = 0.5  # rotational jitter std (degrees)
     jitter_m: float = 0.01  # positional jitter std (m)
+    # people walking out of this ground distance (m, camera to pelvis) turn back into it; null: walk freely
+    person_range: Optional[list[float]] = field(default_factory=lambda: [2.0, 10.0])
+    steer_deg_per_s: float = 45.0  # the fastest turn that steering adds to a person's path
+    # ... and people farther than this (m) from the others' centroid turn back toward them; null: no cohesion
+    group_radius: Optional[float] = 3.0
 
 
 @dataclass
@@ -74,7 +79,9 @@ class SyntheticDatasetConfig:
     fov_deg: float = 60.0
     min_distance: float = 1.0  # people never closer than this (pelvis, m) when placement allows
     spread: float = 3.0  # start positions within this radius (m)
-    min_box_inside: float = 0.8  # visible only when this fraction of the box is in the image
+    min_box_inside: float = 0.8  # visible only when this fraction of the box is in the image (less a margin)
+    border_margin_px: float = 16.0  # ... the image shrunk by this many pixels on every side
+    min_height_px: float = 100.0  # ... and the box (projected joints padded by 10%) at least this tall
     min_visible_fraction: float = 0.1  # redraw the camera until every person is visible this often
     track_span: str = "visible"  # visible: a track runs from a person's first to last visible frame; scene: whole motion
     camera: CameraMotionConfig = field(default_factory=CameraMotionConfig)
@@ -113,6 +120,10 @@ class RenderedDatasetConfig(SyntheticDatasetConfig):
     people: list[int] = field(default_factory=lambda: [1, 2])
     seed: int = 2112
     image_size: list[int] = field(default_factory=lambda: [960, 540])
+    # what counts as seen comes from the rendered pixels (min_visibility) and the front end; the generator's
+    # size and border rules (which decide only the camera redraws here) are off
+    min_height_px: float = 0.0
+    border_margin_px: float = 0.0
     camera: CameraMotionConfig = field(default_factory=lambda: CameraMotionConfig(distance=[5.0, 8.0],
                                                                                   height=[1.4, 2.0]))
     front_end: str = "video"  # video: detection, tracking, MediaPipe, pose fit, camera motion | simulated

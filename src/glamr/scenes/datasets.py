@@ -28,7 +28,7 @@ __all__ = ["prepare_scenes", "load_dataset", "dataset_key", "default_motion_fn",
 log = logging.getLogger(__name__)
 
 #: bump when a generator or loader changes what it writes (invalidates caches)
-GENERATOR_VERSION = 5
+GENERATOR_VERSION = 6
 
 _IGNORED_KEYS = ("cache_dir", "scene_dir", "eval_joints", "metrics")
 
@@ -170,10 +170,14 @@ def prepare_scenes(
     scenes = _build(cfg, body_cfg, data_cfg, motion_fn)
     for sc in scenes:
         save_scene(sc, out / f"{safe_name(sc.name)}.npz")  # a name from data is never a path
+    from .summary import format_summary, split_summary
+
+    summary = split_summary(scenes)
     write_json_atomic(index, {"dataset": _plain(cfg), "body": _plain(body_cfg), "data": _plain(data_cfg),
                               "sequences": [s.name for s in scenes], "key": key,
-                              "seconds": round(time.perf_counter() - t0, 3)})
-    log.info("wrote %d scenes to %s in %.1f s", len(scenes), out, time.perf_counter() - t0)
+                              "seconds": round(time.perf_counter() - t0, 3), "summary": summary})
+    log.info("wrote %d scenes to %s in %.1f s\n%s", len(scenes), out, time.perf_counter() - t0,
+             format_summary(summary))
     return out
 
 

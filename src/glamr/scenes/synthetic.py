@@ -4,62 +4,39 @@ A scene takes 1-3 motions (any ``MotionSequence`` source: the synthetic motion g
 places the people on the ground at random headings without overlapping, films them with a moving camera
 and simulates the stage-2 estimator on the frames where each person is visible.
 
-Camera (OpenCV, intrinsics from image size and field of view, principal point at the centre), one mode per
-scene drawn from ``camera.modes``:
-- ``static``: fixed, looking at the people's start;
-- ``pan``: fixed position, pans and tilts to follow a point;
-- ``dolly``: translates with the followed point at a fixed offset, looking at it;
-- ``orbit``: circles the followed point at constant angular speed.
-The followed point is one person at a time (``follow: switch``, switching every few seconds) or the
-people's centroid (``group``), smoothed with a causal lag, so people leave the frame and come back. Hand-held
-jitter (Ornstein-Uhlenbeck rotation and position noise) is added with probability ``jitter_prob``.
+Camera and steering: :mod:`glamr.scenes.camera_path` (static, pan, dolly or orbit, following one person at a
+time or the group; people walking out of ``camera.person_range`` turn back into it).
 
-Visibility: a person is visible when every joint is in front of the camera and at least
-``min_box_inside`` of the box (projected joints, padded) is in the image; with ``window.enabled`` each person
-is also occluded under a Dynamic-H36M-style view window oscillating around their box (4.8 s period, random
-phase), which hides about half the frames. The camera is redrawn (up to 5 times) until every person is
-visible on at least ``min_visible_fraction`` of their frames. The window only masks; image and intrinsics stay the full
-camera's, so the record is exact.
+Visibility (:func:`glamr.scenes.visibility.visible_in_image`): a person is visible when every joint is in front
+of the camera, their box (projected joints, padded by 10%) is at least ``min_height_px`` tall and at least
+``min_box_inside`` of it lies inside the image shrunk by ``border_margin_px`` on every side; with
+``window.enabled`` each person is also occluded under a Dynamic-H36M-style view window oscillating around their
+box (4.8 s period, random phase), which hides about half the frames. The camera is redrawn (up to 5 times)
+until every person is visible on at least ``min_visible_fraction`` of their frames. The window only masks;
+image and intrinsics stay the full camera's, so the record is exact. :func:`glamr.scenes.summary.split_summary`
+gives a split's distances, heights and visible fractions.
 """
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
 
 from ..data.record import MotionSequence
-from ..geometry import aa_to_matrix, intrinsics_from_image_size, project_np
+from ..geometry import intrinsics_from_image_size, project_np
 from ..utils.errors import UserError
 from .camera import world_to_camera
-from .estimator import ou_noise, simulate_estimates
+from .camera_path import add_jitter, camera_plan, look_at, simulate
+from .estimator import simulate_estimates
 from .record import PersonTrack, SceneRecord
-from .visibility import bbox_from_points, box_inside_fraction, oscillating_window, window_occlusion
+from .visibility import bbox_from_points, oscillating_window, visible_in_image, window_occlusion
 
 __all__ = ["generate_scene", "generate_synthetic", "look_at", "transform_motion", "MotionFn"]
 
 #: ``motion_fn(num_people, num_frames, seed) -> list[MotionSequence]``
 MotionFn = Callable[[int, int, int], Sequence[MotionSequence]]
-
-
-def look_at(position: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """``T_w2c`` ``(..., 4, 4)`` of OpenCV cameras at ``position`` looking at ``target`` (world z up, no roll)."""
-    f = target - position
-    f = f / np.linalg.norm(f, axis=-1, keepdims=True).clip(1e-9)
-    up = np.zeros_like(f)
-    up[..., 2] = 1.0
-    x = np.cross(f, up)
-    x = x / np.linalg.norm(x, axis=-1, keepdims=True).clip(1e-9)
-    y = np.cross(f, x)
-    R_c2w = np.stack([x, y, f], axis=-1)
-    T = np.zeros(position.shape[:-1] + (4, 4))
-    R_w2c = np.swapaxes(R_c2w, -1, -2)
-    T[..., :3, :3] = R_w2c
-    T[..., :3, 3] = -np.einsum("...ij,...j->...i", R_w2c, position)
-    T[..., 3, 3] = 1.0
-    return T
 
 
 def transform_motion(seq: MotionSequence, yaw: float, offset: np.ndarray, pelvis_rest: np.ndarray) -> MotionSequence:
@@ -117,84 +94,6 @@ def _min_distance(placed, starts, F, j0s):
     return d
 
 
-def _ema(x: np.ndarray, lag_frames: float) -> np.ndarray:
-    if lag_frames <= 0:
-        return x.copy()
-    a = 1.0 - math.exp(-1.0 / lag_frames)
-    out = np.empty_like(x)
-    out[0] = x[0]
-    for t in range(1, len(x)):
-        out[t] = out[t - 1] + a * (x[t] - out[t - 1])
-    return out
-
-
-def _follow_point(pelvis: np.ndarray, cam: Any, rng: np.random.Generator, fps: float) -> np.ndarray:
-    """The point ``(F, 3)`` the camera follows; ``pelvis`` ``(P, F, 3)`` with NaN where a person is absent."""
-    P, F, _ = pelvis.shape
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        centroid = np.nanmean(pelvis, axis=0)  # (F, 3), NaN where nobody exists
-    if cam.follow == "group" or P == 1:
-        target = centroid
-    else:
-        target = np.empty((F, 3))
-        t, who = 0, int(rng.integers(P))
-        while t < F:
-            n = max(1, int(rng.uniform(*cam.switch_seconds) * fps))
-            seg = pelvis[who, t:t + n]
-            target[t:t + n] = np.where(np.isnan(seg), centroid[t:t + n], seg)
-            t += n
-            who = (who + int(rng.integers(1, P))) % P
-    # frames with nobody: hold the last known point
-    ok = ~np.isnan(target).any(-1)
-    idx = np.where(ok, np.arange(F), 0)
-    np.maximum.accumulate(idx, out=idx)
-    first = int(np.argmax(ok))
-    target = target[idx]
-    target[:first] = target[first]
-    return _ema(target, rng.uniform(*cam.lag_seconds) * fps)
-
-
-def _camera(pelvis: np.ndarray, cam: Any, rng: np.random.Generator, fps: float) -> tuple[np.ndarray, dict]:
-    F = pelvis.shape[1]
-    mode = str(rng.choice(list(cam.modes)))
-    follow = _follow_point(pelvis, cam, rng, fps)
-    dist = rng.uniform(*cam.distance)
-    height = rng.uniform(*cam.height)
-    theta = rng.uniform(0, 2 * math.pi)
-    offset = np.array([dist * math.cos(theta), dist * math.sin(theta), 0.0])
-    if mode == "static":
-        pos = np.tile(follow[0] + offset, (F, 1))
-        look = np.tile(follow[0], (F, 1))
-    elif mode == "pan":
-        pos = np.tile(follow[0] + offset, (F, 1))
-        look = follow
-    elif mode == "dolly":
-        pos = follow + offset
-        look = follow
-    elif mode == "orbit":
-        w = math.radians(rng.uniform(*cam.orbit_deg_per_s)) * rng.choice([-1.0, 1.0])
-        ang = theta + w * np.arange(F) / fps
-        pos = follow + dist * np.stack([np.cos(ang), np.sin(ang), np.zeros(F)], axis=-1)
-        look = follow
-    else:
-        raise UserError(f"dataset.camera.modes: unknown camera mode {mode!r} (static, pan, dolly, orbit)")
-    pos = pos.copy()
-    pos[:, 2] = height
-    T_w2c = look_at(pos, look)
-    jitter = bool(rng.random() < cam.jitter_prob) and (cam.jitter_deg > 0 or cam.jitter_m > 0)
-    if jitter:
-        tau = 0.5 * fps
-        ang = np.stack([ou_noise(F, math.radians(cam.jitter_deg), tau, rng) for _ in range(3)], -1)
-        dpos = np.stack([ou_noise(F, cam.jitter_m, tau, rng) for _ in range(3)], -1)
-        R_j = aa_to_matrix(torch.as_tensor(ang)).numpy()
-        R_w2c = np.einsum("fij,fjk->fik", R_j, T_w2c[:, :3, :3])
-        c = pos + dpos
-        T_w2c[:, :3, :3] = R_w2c
-        T_w2c[:, :3, 3] = -np.einsum("fij,fj->fi", R_w2c, c)
-    return T_w2c, {"camera_mode": mode, "camera_jitter": jitter, "camera_distance": dist, "camera_height": height}
-
-
 def generate_scene(
     motions: Sequence[MotionSequence], name: str, cfg: Any, body: torch.nn.Module, rng: np.random.Generator,
     num_frames: int | None = None,
@@ -210,21 +109,24 @@ def generate_scene(
     starts = [int(rng.integers(0, F - m.num_frames + 1)) for m in motions]
     placed, min_d = _place(motions, starts, F, body, rng, float(cfg.min_distance), float(cfg.spread))
 
-    joints, pelvis = [], np.full((len(placed), F, 3), np.nan)
-    for i, (m, s) in enumerate(zip(placed, starts)):
-        with torch.no_grad():
-            f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
-            j = body(f32(m.body_pose), global_orient=f32(m.root_orient), betas=f32(m.betas), transl=f32(m.trans)).joints
-        joints.append(j.double().numpy())
-        pelvis[i, s:s + m.num_frames] = joints[-1][:, 0]
+    j0s = [_pelvis_rest(body, m.betas) for m in placed]
     w, h = (int(v) for v in cfg.image_size)
     K = intrinsics_from_image_size(w, h, float(cfg.fov_deg), dtype=torch.float64).numpy()
+    base_joints = [_joints(body, m) for m in placed]
     for _attempt in range(5):  # redraw the camera until it sees every person at least sometimes
-        T_w2c, cam_meta = _camera(pelvis, cfg.camera, rng, fps)
-        views = _views(placed, starts, joints, T_w2c, K, cfg, rng, fps)
+        plan = camera_plan(cfg.camera, rng, fps, F, len(placed))
+        steered, cam_pos, cam_look = simulate(placed, starts, j0s, F, plan, cfg.camera, fps)
+        T_w2c, jitter = add_jitter(cam_pos, cam_look, cfg.camera, rng, fps)
+        joints = [jb if m is mp else _joints(body, m) for m, mp, jb in zip(steered, placed, base_joints)]
+        views = _views(steered, starts, joints, T_w2c, K, cfg, rng, fps)
         vis_frac = [float(v["vis"].mean()) for v in views]
         if min(vis_frac) >= float(cfg.min_visible_fraction):
             break
+    placed = steered
+    if any("steered_deg" in m.meta for m in placed):
+        min_d = _min_distance(placed, starts, F, j0s)
+    cam_meta = {"camera_mode": plan["mode"], "camera_jitter": jitter, "camera_distance": plan["dist"],
+                "camera_height": plan["height"], "steered_deg": [float(m.meta.get("steered_deg", 0.0)) for m in placed]}
     persons = _tracks(placed, joints, views, K, cfg, body, rng, fps)
     meta = {**cam_meta, "min_person_distance": None if not np.isfinite(min_d) else float(min_d),
             "visible_fraction": vis_frac, "motions": [m.name for m in motions], "starts": starts,
@@ -233,10 +135,16 @@ def generate_scene(
                        gt_T_w2c=T_w2c, source="synthetic", meta=meta).validate()
 
 
+def _joints(body: torch.nn.Module, m: MotionSequence) -> np.ndarray:
+    with torch.no_grad():
+        f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+        j = body(f32(m.body_pose), global_orient=f32(m.root_orient), betas=f32(m.betas), transl=f32(m.trans)).joints
+    return j.double().numpy()
+
+
 def _views(placed, starts, joints, T_w2c, K, cfg, rng, fps) -> list[dict]:
     """Per person: frames, camera-frame joints, box and visibility under ``T_w2c``."""
     w, h = (int(v) for v in cfg.image_size)
-    image_box = np.array([0.0, 0.0, w, h])
     out = []
     for m, s, jw in zip(placed, starts, joints):
         frames = np.arange(s, s + m.num_frames)
@@ -246,7 +154,9 @@ def _views(placed, starts, joints, T_w2c, K, cfg, rng, fps) -> list[dict]:
         uv = project_np(jc, K)
         front = z > 0.1
         bbox = bbox_from_points(uv, 0.1, valid=front)
-        vis = front.all(-1) & (box_inside_fraction(bbox, image_box) >= float(cfg.min_box_inside))
+        vis = front.all(-1) & visible_in_image(bbox, (w, h), float(cfg.min_box_inside),
+                                               float(cfg.get("border_margin_px", 0.0)),
+                                               float(cfg.get("min_height_px", 0.0)))
         if cfg.window.enabled:
             centres = 0.5 * (bbox[:, :2] + bbox[:, 2:])
             win = oscillating_window(centres, fps, cfg.window.width, cfg.window.height, cfg.window.period,

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["bbox_from_points", "box_inside_fraction", "points_in_box", "oscillating_window", "window_occlusion"]
+__all__ = ["bbox_from_points", "box_inside_fraction", "visible_in_image", "points_in_box", "oscillating_window",
+           "window_occlusion"]
 
 
 def bbox_from_points(uv: np.ndarray, pad: float = 0.1, valid: np.ndarray | None = None) -> np.ndarray:
@@ -35,6 +36,16 @@ def box_inside_fraction(box: np.ndarray, window: np.ndarray) -> np.ndarray:
     inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
     area = (box[..., 2] - box[..., 0]) * (box[..., 3] - box[..., 1])
     return np.where(area > 0, inter / np.where(area > 0, area, 1.0), 0.0)
+
+
+def visible_in_image(box: np.ndarray, image_size: tuple[int, int], min_box_inside: float = 0.8,
+                     margin_px: float = 0.0, min_height_px: float = 0.0) -> np.ndarray:
+    """``(...)`` bool: ``box`` ``(..., 4)`` is at least ``min_height_px`` tall and at least ``min_box_inside`` of
+    its area lies inside the image ``(w, h)`` shrunk by ``margin_px`` on every side."""
+    w, h = image_size
+    inner = np.array([margin_px, margin_px, w - margin_px, h - margin_px], dtype=np.float64)
+    tall = (box[..., 3] - box[..., 1]) >= min_height_px
+    return tall & (box_inside_fraction(box, inner) >= min_box_inside)
 
 
 def points_in_box(uv: np.ndarray, box: np.ndarray) -> np.ndarray:
