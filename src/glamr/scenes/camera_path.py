@@ -90,13 +90,6 @@ def camera_plan(cam: Any, rng: np.random.Generator, fps: float, F: int, P: int) 
     return plan
 
 
-def _target(pel: np.ndarray, present: np.ndarray, who: int) -> np.ndarray | None:
-    """The followed point of one frame: person ``who`` if present, else the centroid of those present."""
-    if who >= 0 and present[who]:
-        return pel[who]
-    return pel[present].mean(0) if present.any() else None
-
-
 def simulate(motions: Sequence[MotionSequence], starts: Sequence[int], j0s: Sequence[np.ndarray], F: int,
              plan: dict, cam: Any, fps: float) -> tuple[list[MotionSequence], np.ndarray, np.ndarray]:
     """People and camera frame by frame: the (steered) motions, camera positions ``(F, 3)`` and look-at points."""
@@ -121,61 +114,83 @@ def simulate(motions: Sequence[MotionSequence], starts: Sequence[int], j0s: Sequ
         lo, hi = rng_
         band = min(1.0, 0.25 * (hi - lo))
         cone = math.radians(CONE_DEG)
-    pel = base.copy()
+    # plain floats in the frame loop (small vectors: numpy's per-call cost would dominate)
+    px, py, pz = base[..., 0].tolist(), base[..., 1].tolist(), base[..., 2].tolist()
+    ix, iy, hx, hy = inc[..., 0].tolist(), inc[..., 1].tolist(), head[..., 0].tolist(), head[..., 1].tolist()
+    pres = present.T.tolist()
+    who_t = plan["who"].tolist()
     psi = np.zeros((P, F))
+    ang_now = [0.0] * P
     first = int(np.argmax(present.any(0))) if present.any() else 0
-    held = _target(base[:, first], present[:, first], int(plan["who"][first]))
-    held = np.zeros(3) if held is None else held
+
+    def target(t: int) -> tuple[float, float, float] | None:
+        k = who_t[t]
+        if k >= 0 and pres[t][k]:
+            return px[k][t], py[k][t], pz[k][t]
+        idx = [j for j in range(P) if pres[t][j]]
+        if not idx:
+            return None
+        n = len(idx)
+        return (sum(px[j][t] for j in idx) / n, sum(py[j][t] for j in idx) / n, sum(pz[j][t] for j in idx) / n)
+
+    held = target(first) or (0.0, 0.0, 0.0)
     a = 1.0 - math.exp(-1.0 / plan["lag"]) if plan["lag"] > 0 else 1.0
-    offset = plan["dist"] * np.array([math.cos(plan["theta"]), math.sin(plan["theta"]), 0.0])
+    ox, oy = plan["dist"] * math.cos(plan["theta"]), plan["dist"] * math.sin(plan["theta"])
     follow = np.empty((F, 3))
     pos = np.empty((F, 3))
-    ang = 0.0
+    fx = fy = fz = 0.0
+    cx = cy = 0.0
     for t in range(F):
-        for i in np.flatnonzero(present[:, t]):
-            if t == starts[i]:
-                continue  # the start as placed
-            ang = psi[i, t - 1]
+        for i in range(P):
+            if not pres[t][i] or t == starts[i]:
+                continue  # absent, or the start as placed
+            ang = ang_now[i]
             if steer:
                 c, s_ = math.cos(ang), math.sin(ang)
-                h = np.array([c * head[i, t, 0] - s_ * head[i, t, 1], s_ * head[i, t, 0] + c * head[i, t, 1]])
-                speed = float(np.hypot(*h)) * fps
-                away = pel[i, t - 1, :2] - pos[t - 1, :2]
-                d = float(np.hypot(*away))
+                h0, h1 = c * hx[i][t] - s_ * hy[i][t], s_ * hx[i][t] + c * hy[i][t]
+                speed = math.hypot(h0, h1) * fps
+                ax, ay = px[i][t - 1] - cx, py[i][t - 1] - cy
+                d = max(math.hypot(ax, ay), 1e-6)
                 # a turn takes a radius of speed / rate: start that much early (up to a quarter of the range)
                 early = min(speed / fps / rate, 0.25 * (hi - lo))
                 far = min(1.0, max(0.0, (d - (hi - band - early)) / band))
                 near = min(1.0, max(0.0, (lo + band - d) / band))
-                goal = (near - far) * away / max(d, 1e-6)
-                others = present[:, t - 1].copy()
-                others[i] = False
-                if group is not None and others.any():  # cohesion: back toward the others
-                    back = pel[others, t - 1, :2].mean(0) - pel[i, t - 1, :2]
-                    g = float(np.hypot(*back))
+                gx, gy = (near - far) * ax / d, (near - far) * ay / d
+                others = [j for j in range(P) if j != i and pres[t - 1][j]]
+                coh = 0.0
+                if group is not None and others:  # cohesion: back toward the others
+                    bx = sum(px[j][t - 1] for j in others) / len(others) - px[i][t - 1]
+                    by = sum(py[j][t - 1] for j in others) / len(others) - py[i][t - 1]
+                    g = max(math.hypot(bx, by), 1e-6)
                     coh = min(1.0, max(0.0, (g - group) / band))
-                    goal = goal + coh * back / max(g, 1e-6)
-                else:
-                    coh = 0.0
+                    gx, gy = gx + coh * bx / g, gy + coh * by / g
                 pull = max(far, near, coh)
-                if speed > MIN_STEER_SPEED and pull > 0 and float(np.hypot(*goal)) > 1e-6:
-                    err = math.atan2(h[0] * goal[1] - h[1] * goal[0], h @ goal)
+                if speed > MIN_STEER_SPEED and pull > 0 and math.hypot(gx, gy) > 1e-6:
+                    err = math.atan2(h0 * gy - h1 * gx, h0 * gx + h1 * gy)
                     if abs(err) > cone:
                         ang += math.copysign(rate * pull, err)
-            psi[i, t] = ang
+                ang_now[i] = ang
+                psi[i, t] = ang
             c, s_ = math.cos(ang), math.sin(ang)
-            dx, dy = inc[i, t]
-            pel[i, t, :2] = pel[i, t - 1, :2] + (c * dx - s_ * dy, s_ * dx + c * dy)
-        tgt = _target(pel[:, t], present[:, t], int(plan["who"][t])) if t >= first else None
+            dx, dy = ix[i][t], iy[i][t]
+            px[i][t] = px[i][t - 1] + c * dx - s_ * dy
+            py[i][t] = py[i][t - 1] + s_ * dx + c * dy
+        tgt = target(t) if t >= first else None
         held = held if tgt is None else tgt  # nobody present: hold the last point
-        follow[t] = held if t == 0 else follow[t - 1] + a * (held - follow[t - 1])
+        if t == 0:
+            fx, fy, fz = held
+        else:
+            fx, fy, fz = fx + a * (held[0] - fx), fy + a * (held[1] - fy), fz + a * (held[2] - fz)
+        follow[t] = fx, fy, fz
         if plan["mode"] in ("static", "pan"):
-            pos[t] = follow[0] + offset
+            cx, cy = follow[0, 0] + ox, follow[0, 1] + oy
         elif plan["mode"] == "dolly":
-            pos[t] = follow[t] + offset
+            cx, cy = fx + ox, fy + oy
         else:
             w = plan["theta"] + plan["w"] * t / fps
-            pos[t] = follow[t] + plan["dist"] * np.array([math.cos(w), math.sin(w), 0.0])
-        pos[t, 2] = plan["height"]
+            cx, cy = fx + plan["dist"] * math.cos(w), fy + plan["dist"] * math.sin(w)
+        pos[t] = cx, cy, plan["height"]
+    pel = np.stack([np.asarray(px), np.asarray(py), np.asarray(pz)], -1)
     look = np.tile(follow[0], (F, 1)) if plan["mode"] == "static" else follow
     if not steer:
         return list(motions), pos, look
