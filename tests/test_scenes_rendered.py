@@ -108,6 +108,26 @@ def test_a_tiny_rendered_sequence_through_the_front_end(tmp_path):
     (tr,) = sc.persons
     assert tr.gt_joints is not None and np.allclose(tr.gt_joints, p["joints"][tr.frames], atol=1e-5)
     assert sc.cam_rel is not None and (sc.cam_rel_w > 0).any()  # the camera's motion measured on the ground
+    foc = fe["focal"]  # the people's focal estimate against the render's K (60 deg along the 320 px side)
+    assert foc["true_fov_deg"] == pytest.approx(60.0) and foc["used"] is False
+    assert np.allclose(sc.K, gt["K"]) and foc["samples"] > 0
+    assert foc["focal_ratio"] == pytest.approx(foc["focal_px"] / gt["K"][0, 0]) and 20.0 <= foc["fov_deg"] <= 120.0
+
+
+def test_focal_estimate_and_camera_motion_keys_through_the_config(tmp_path):
+    from glamr.scenes.datasets import load_dataset
+    from glamr.scenes.rendered import load_ground_truth
+
+    cfg = compose("optimize", [*TINY, "dataset.image_size=[320,240]", "dataset.camera.distance=[3.0,3.5]",
+                               "dataset.camera.modes=[dolly]", "dataset.render.occluders=0",
+                               "dataset.render.boxes=1", "dataset.render.pillars=0", "dataset.focal_estimate=true",
+                               "dataset.camera_motion.enabled=false"], output_dir=tmp_path)
+    (sc,) = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    gt = load_ground_truth(next((tmp_path / "cache" / "rendered").rglob("*.gt.npz")))
+    foc = sc.meta["front_end"]["focal"]
+    assert foc["used"] is True and foc["focal_px"] != pytest.approx(gt["K"][0, 0], rel=1e-3)
+    assert sc.K[0, 0] == pytest.approx(foc["focal_px"]) and sc.K[1, 1] == pytest.approx(foc["focal_px"])
+    assert sc.cam_rel is None and sc.meta["front_end"]["camera_motion"]["measured_steps"] == 0
 
 
 def test_front_end_simulated_keeps_the_synthetic_estimates_on_the_same_scene(tmp_path):

@@ -118,6 +118,10 @@ class RenderedDatasetConfig(SyntheticDatasetConfig):
     front_end: str = "video"  # video: detection, tracking, MediaPipe, pose fit, camera motion | simulated
     associate_iou: float = 0.3  # a track's box labels a frame with the person it overlaps at least this much
     min_visibility: float = 0.5  # a person's frame counts as visible with this fraction of their pixels seen
+    # the front end's K: false: the render's known K; true: the people's focal estimate (glamr.video.intrinsics,
+    # as the demo's focal_estimate=true), so the split measures the scale error the estimate brings. The
+    # estimate against the known K is reported either way (front_end.md).
+    focal_estimate: bool = False
     render: RenderConfig = field(default_factory=RenderConfig)
     # the video front end's settings (the same schemas as conf/video.yaml's track.*, pose.*, camera_motion.*)
     track: VideoTrackConfig = field(default_factory=VideoTrackConfig)

@@ -23,7 +23,7 @@ from ..body.joints import JOINT_INDEX
 from ..config import to_plain as _plain
 from .record import SceneRecord
 
-__all__ = ["associate", "video_scene", "front_end_numbers", "front_end_report", "front_end_markdown"]
+__all__ = ["associate", "video_scene", "front_end_numbers", "focal_numbers", "front_end_report", "front_end_markdown"]
 
 log = logging.getLogger(__name__)
 
@@ -120,6 +120,30 @@ def front_end_numbers(scene: SceneRecord, gt: dict, assoc: dict, body: Any, min_
     }
 
 
+def _fov_deg(focal: float, image_size) -> float:
+    return float(np.degrees(2 * np.arctan(0.5 * max(float(v) for v in image_size) / float(focal))))
+
+
+def focal_numbers(tracks: list, image_size, K: np.ndarray) -> dict[str, Any]:
+    """The people's focal-length estimate (:func:`glamr.video.intrinsics.estimate_focal_from_tracks`) against
+    the render's known ``K``: fields of view along the longer image side, and ``focal_ratio`` = estimated /
+    true focal, the factor by which the estimate scales every camera-frame depth (a body of known size at
+    ``z = f * size / pixels``) and so the recovered world's metric scale. ``None`` values: no estimate."""
+    from ..video.intrinsics import estimate_focal_from_tracks
+
+    f_true = float(K[0, 0])
+    out: dict[str, Any] = {"true_focal_px": f_true, "true_fov_deg": _fov_deg(f_true, image_size), "focal_px": None,
+                           "fov_deg": None, "focal_ratio": None, "samples": 0, "at_bound": None}
+    try:
+        est = estimate_focal_from_tracks(tracks, image_size)
+    except ValueError as e:  # nobody seen with enough landmarks
+        log.info("focal length not estimated: %s", e)
+        return out
+    out.update({"focal_px": float(est.focal), "fov_deg": float(est.fov_deg), "focal_ratio": float(est.focal) / f_true,
+                "samples": int(est.samples), "at_bound": bool(est.at_bound)})
+    return out
+
+
 def video_scene(video: Path, gt: dict, cfg: Any, body: Any, name: str) -> SceneRecord:
     """The video front end on ``video`` -> a scene record whose tracks carry their associated person's ground
     truth (unassociated tracks are left out and counted in ``meta["front_end"]``)."""
@@ -138,6 +162,11 @@ def video_scene(video: Path, gt: dict, cfg: Any, body: Any, name: str) -> SceneR
     t_track = time.perf_counter() - t0
     ts = TrackSet(video=str(video), fps=float(cfg.fps), image_size=info.image_size, num_frames=F, tracks=tracks)
     assoc = associate(tracks, gt, F, float(cfg.associate_iou))
+    focal = focal_numbers(tracks, info.image_size, K)
+    if bool(cfg.focal_estimate) and focal["focal_px"] is not None:  # the front end works with the estimate
+        K = K.copy()
+        K[0, 0] = K[1, 1] = focal["focal_px"]
+    focal["used"] = bool(cfg.focal_estimate) and focal["focal_px"] is not None
     t0 = time.perf_counter()
     scene = fit_scene(ts, body, K, name=name, cfg=_plain(cfg.pose), progress=False) if tracks else SceneRecord(
         name=name, fps=float(cfg.fps), image_size=np.asarray(info.image_size), K=K.astype(np.float32),
@@ -176,6 +205,7 @@ def video_scene(video: Path, gt: dict, cfg: Any, body: Any, name: str) -> SceneR
     T = np.asarray(gt["T_w2c"], np.float64)
     cam_c = -np.einsum("fji,fj->fi", T[:, :3, :3], T[:, :3, 3])
     fe.update({"camera_motion": {**cm_info, "gt_path_m": float(np.linalg.norm(np.diff(cam_c, axis=0), axis=-1).sum())},
+               "focal": focal,
                "seconds": {"track": round(t_track, 2), "pose": round(t_pose, 2), "camera_motion": round(t_cm, 2)}})
     meta = {**scene.meta, "video": str(video), "front_end": fe, "estimator": "video front end (mediapipe)"}
     return dataclasses.replace(scene, meta=meta).validate()
@@ -215,6 +245,13 @@ def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list
         cm = [f["camera_motion"] for f in fes]
         out["camera_motion_path_ratio"] = float(np.median([c["path_m"] / max(c["gt_path_m"], 1e-6)
                                                            for c in cm if c.get("path_m") is not None] or [np.nan]))
+        foc = [f["focal"] for f in fes if f.get("focal")]
+        est = [f for f in foc if f["focal_px"] is not None]
+        med = lambda k, xs: float(np.median([x[k] for x in xs])) if xs else None  # noqa: E731
+        out["focal"] = {"sequences_estimated": len(est), "sequences": len(foc), "fov_deg_median": med("fov_deg", est),
+                        "true_fov_deg_median": med("true_fov_deg", foc), "focal_ratio_median": med("focal_ratio", est),
+                        "focal_ratio_range": [min(x["focal_ratio"] for x in est), max(x["focal_ratio"] for x in est)]
+                        if est else None, "used": any(x.get("used") for x in foc)}
     scale: dict[str, Any] = {}
     for m in methods:
         person_r, cam_r, foot, foot_gt = [], [], [], []
@@ -250,16 +287,30 @@ def front_end_markdown(rep: dict[str, Any]) -> str:
     fmt = lambda v, d=2: "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{d}f}"  # noqa: E731
     lines = ["## Front end (rendered ground truth)", ""]
     if "gt_people" in rep:
-        lines += [f"people found {rep['people_found']} of {rep['gt_people']} ({rep['tracks']} tracks, "
-                  f"{rep['false_tracks']} unassociated), identity switches {rep['identity_switches']}, "
-                  f"detection recall {fmt(rep['detection_recall'])}, frames tracked {fmt(rep['frames_tracked'])} "
-                  f"(of {rep['visible_frames']} visible person-frames)",
-                  f"2D keypoint error (median px) {fmt(rep['kp2d_error_px_median'], 1)}, initial-fit pelvis depth "
-                  f"error (median m) {fmt(rep['depth_error_m_median'])}, depth ratio est/gt "
-                  f"{fmt(rep['depth_ratio_median'])}, measured camera-motion path / gt "
-                  f"{fmt(rep['camera_motion_path_ratio'])}", ""]
+        rows = [("people found", f"{rep['people_found']} of {rep['gt_people']} ({rep['tracks']} tracks, "
+                                 f"{rep['false_tracks']} unassociated)"),
+                ("identity switches", str(rep["identity_switches"])),
+                ("detection recall", f"{fmt(rep['detection_recall'])} (of {rep['visible_frames']} visible "
+                                     "person-frames)"),
+                ("frames tracked", fmt(rep["frames_tracked"])),
+                ("2D keypoint error (median px)", fmt(rep["kp2d_error_px_median"], 1)),
+                ("initial-fit pelvis depth error (median m)", fmt(rep["depth_error_m_median"])),
+                ("initial-fit depth ratio est / gt", fmt(rep["depth_ratio_median"])),
+                ("measured camera-motion path / gt", fmt(rep["camera_motion_path_ratio"]))]
+        foc = rep.get("focal")
+        if foc:
+            rng = foc["focal_ratio_range"]
+            rows += [("focal estimate: fov (deg) est / true", f"{fmt(foc['fov_deg_median'], 1)} / "
+                      f"{fmt(foc['true_fov_deg_median'], 1)} (median of {foc['sequences_estimated']} of "
+                      f"{foc['sequences']} sequences; " + ("used as K" if foc["used"] else "the render's K used")
+                      + ")"),
+                     ("focal estimate: scale error est / true focal (depths and world scale)",
+                      f"{fmt(foc['focal_ratio_median'])}" + (f" ({fmt(rng[0])} - {fmt(rng[1])})" if rng else ""))]
+        lines += ["| front end | value |", "|---|---|", *[f"| {k} | {v} |" for k, v in rows], ""]
     lines += ["| method | person path / gt | camera path / gt | foot height (m) | gt foot height (m) |",
               "|---|---|---|---|---|"]
     lines += [f"| {m} | {fmt(v['person_path_ratio'])} | {fmt(v['camera_path_ratio'])} | {fmt(v['foot_height_m'])} "
               f"| {fmt(v['gt_foot_height_m'])} |" for m, v in rep["scale"].items()]
+    lines += ["", "Foot height: the median height of the lower toe joint on visible frames above the ground "
+              "(z = 0) in the method's world and in the truth."]
     return "\n".join(lines) + "\n"

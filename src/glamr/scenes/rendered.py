@@ -36,7 +36,7 @@ from omegaconf import OmegaConf
 
 from ..config import to_plain as _plain
 from ..utils.errors import UserError
-from ..utils.io import atomic_path, safe_name
+from ..utils.io import atomic_path, safe_name, write_json_atomic
 from .record import PersonTrack, SceneRecord
 from .front_end import video_scene
 from .render_scene import Prop, WorldRenderer, part_labels
@@ -199,6 +199,19 @@ def _rendered_visibility(persons: list[PersonTrack], gt: dict, min_visibility: f
     return out
 
 
+def _timing_path(video: Path) -> Path:
+    return video.with_name(video.name.replace(".mp4", ".timing.json"))
+
+
+def _render_timing(video: Path) -> dict[str, Any]:
+    """``frames``, ``seconds``, ``render_s_per_frame``, ``segment_s_per_frame`` of the video's render ({} when
+    it was rendered before the timing was kept)."""
+    try:
+        return json.loads(_timing_path(video).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def render_key(cfg: Any, body_cfg: Any, data_cfg: Any) -> str:
     d = {k: _plain(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k] for k in _RENDER_KEYS if k in cfg}
     blob = json.dumps({"dataset": d, "body": _plain(body_cfg), "data": _plain(data_cfg), "render": RENDER_VERSION},
@@ -227,13 +240,13 @@ def generate_rendered(cfg: Any, body: Any, motion_fn: Callable, body_cfg: Any = 
             t0 = time.perf_counter()
             tm = render_sequence(sc, video, gt_path, cfg, mesh_body, np.random.default_rng([int(cfg.seed), i, 7]))
             timing.append({"name": sc.name, "frames": sc.num_frames, "seconds": time.perf_counter() - t0, **tm})
+            write_json_atomic(_timing_path(video), {k: v for k, v in timing[-1].items() if k != "name"})
             if progress:
                 log.info("rendered %s: %d frames in %.1f s (%.0f ms render + %.0f ms segmentation per frame)",
                          video, sc.num_frames, timing[-1]["seconds"], 1e3 * tm["render_s_per_frame"],
                          1e3 * tm["segment_s_per_frame"])
         gt = load_ground_truth(gt_path)
-        render_info = {k: v for k, v in (timing[-1] if timing and timing[-1]["name"] == sc.name else {}).items()
-                       if k != "name"}
+        render_info = _render_timing(video)  # how long this video took to render (also when it was cached)
         if str(cfg.front_end) == "simulated":
             meta = {**sc.meta, "video": str(video), "estimator": "simulated", "render": render_info}
             out.append(dataclasses.replace(sc, source="rendered", meta=meta,
@@ -250,7 +263,7 @@ def generate_rendered(cfg: Any, body: Any, motion_fn: Callable, body_cfg: Any = 
         log.warning("%s: the front end associated no track with a person; left out of the split", s.name)
     if empty and out:  # their misses still count in the split's front-end numbers
         out[0] = dataclasses.replace(out[0], meta={**out[0].meta, "front_end_empty": [
-            {**s.meta["front_end"], "name": s.name} for s in empty]})
+            {**s.meta["front_end"], "name": s.name, "render": s.meta.get("render", {})} for s in empty]})
     if not out:
         raise UserError(f"dataset=rendered: the video front end found nobody in any of the {len(empty)} rendered "
                         "videos; use larger people (dataset.camera.distance, dataset.image_size)")
