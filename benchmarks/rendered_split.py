@@ -9,8 +9,9 @@ into ``<results_dir>/<front end>/`` (``metrics.md``, ``front_end.md``; the defau
 ``${paths.log_dir}/optimize/rendered/results``); without it, the config's ``dataset.front_end`` into
 ``results_dir``. Each results folder gets ``benchmark.json`` (what is printed). Videos and scene records are
 cached; the render and front-end seconds come from the cache's timing files and records, so a cached rerun
-still reports them, and ``split_wall_s_uncached`` adds them up to the wall time of a first run (render + front
-end + methods and evaluation). Rerun with a fresh ``paths.cache_dir`` to time everything again.
+still reports them; ``stages_s_sum`` adds them up (render + front end + methods and evaluation: a first run's
+wall time less scene generation and file I/O). ``wall_s_this_run`` is the split's wall time when nothing was
+cached: rerun with a fresh ``paths.cache_dir`` to time everything again.
 """
 from __future__ import annotations
 
@@ -61,7 +62,9 @@ def run(argv: list[str], front_end: str | None, sub: str | None) -> dict:
         "image_size": list(cfg.dataset.image_size), **st,
         "dataset_stage_s_this_run": round(t_data, 1),  # small when the videos and records were cached
         "methods_and_evaluation_s": round(t_opt, 1), "wall_s_this_run": round(t_data + t_opt, 1),
-        "split_wall_s_uncached": round(st["render_s"] + sum(st["front_end_s"].values()) + t_opt, 1),
+        # render + front end + methods and evaluation from the records: a first run's wall time less scene
+        # generation and file I/O (which ``wall_s_this_run`` includes when nothing was cached)
+        "stages_s_sum": round(st["render_s"] + sum(st["front_end_s"].values()) + t_opt, 1),
         "results_dir": summary["results_dir"],
     }
     from glamr.utils.io import write_json_atomic
@@ -71,6 +74,13 @@ def run(argv: list[str], front_end: str | None, sub: str | None) -> dict:
 
 
 def main(argv: list[str]) -> None:
+    from glamr.config import register_configs
+    from glamr.utils.errors import report_user_errors
+
+    report_user_errors(_main)(argv)
+
+
+def _main(argv: list[str]) -> None:
     from glamr.config import register_configs
 
     register_configs()
@@ -88,8 +98,8 @@ def main(argv: list[str]) -> None:
               f"{o['image_size'][1]}: render {o['render_ms_per_frame']} ms + segmentation "
               f"{o['segmentation_ms_per_frame']} ms per frame ({o['render_s']} s); front end: tracking {fe['track']} s, "
               f"pose fit {fe['pose']} s, camera motion {fe['camera_motion']} s; methods + evaluation "
-              f"{o['methods_and_evaluation_s']} s; this run {o['wall_s_this_run']} s, the split uncached "
-              f"{o['split_wall_s_uncached']} s -> {o['results_dir']}")
+              f"{o['methods_and_evaluation_s']} s; wall time of this run {o['wall_s_this_run']} s (stages of the "
+              f"split from the records {o['stages_s_sum']} s) -> {o['results_dir']}")
     print(f"whole benchmark wall time {time.perf_counter() - t0:.1f} s")
 
 

@@ -125,8 +125,12 @@ def test_focal_estimate_and_camera_motion_keys_through_the_config(tmp_path):
     (sc,) = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
     gt = load_ground_truth(next((tmp_path / "cache" / "rendered").rglob("*.gt.npz")))
     foc = sc.meta["front_end"]["focal"]
-    assert foc["used"] is True and foc["focal_px"] != pytest.approx(gt["K"][0, 0], rel=1e-3)
-    assert sc.K[0, 0] == pytest.approx(foc["focal_px"]) and sc.K[1, 1] == pytest.approx(foc["focal_px"])
+    # a person 3 m away: the estimate lands within 0.1% of the render's focal (277.34 vs 277.13 px), and the
+    # record's K is the estimate's, not the render's
+    assert foc["used"] is True and foc["focal_px"] == pytest.approx(gt["K"][0, 0], rel=0.05)
+    assert sc.K[0, 0] == pytest.approx(foc["focal_px"], rel=1e-6) and sc.K[1, 1] == pytest.approx(foc["focal_px"],
+                                                                                                 rel=1e-6)
+    assert sc.K[0, 0] != pytest.approx(gt["K"][0, 0], rel=1e-5)
     assert sc.cam_rel is None and sc.meta["front_end"]["camera_motion"]["measured_steps"] == 0
 
 
