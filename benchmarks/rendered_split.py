@@ -74,7 +74,6 @@ def run(argv: list[str], front_end: str | None, sub: str | None) -> dict:
 
 
 def main(argv: list[str]) -> None:
-    from glamr.config import register_configs
     from glamr.utils.errors import report_user_errors
 
     report_user_errors(_main)(argv)
@@ -87,7 +86,11 @@ def _main(argv: list[str]) -> None:
     fronts: list[str | None] = [None]
     if "--front-ends" in argv:
         i = argv.index("--front-ends")
-        fronts = [f for f in argv[i + 1].split(",") if f]
+        fronts = [f for f in (argv[i + 1] if i + 1 < len(argv) else "").split(",") if f]
+        if not fronts:
+            from glamr.utils.errors import UserError
+
+            raise UserError("--front-ends: give a comma-separated list, e.g. --front-ends video,simulated")
         argv = argv[:i] + argv[i + 2:]
     t0 = time.perf_counter()
     outs = [run(argv, f, f if len(fronts) > 1 or f else None) for f in fronts]
@@ -96,7 +99,8 @@ def _main(argv: list[str]) -> None:
         fe = o["front_end_s"]
         print(f"[{o['front_end']}] {o['sequences']} sequences, {o['frames']} frames at {o['image_size'][0]}x"
               f"{o['image_size'][1]}: render {o['render_ms_per_frame']} ms + segmentation "
-              f"{o['segmentation_ms_per_frame']} ms per frame ({o['render_s']} s); front end: tracking {fe['track']} s, "
+              f"{o['segmentation_ms_per_frame']} ms per frame ({o['render_s']} s); front end: tracking "
+              f"{fe['track']} s, "
               f"pose fit {fe['pose']} s, camera motion {fe['camera_motion']} s; methods + evaluation "
               f"{o['methods_and_evaluation_s']} s; wall time of this run {o['wall_s_this_run']} s (stages of the "
               f"split from the records {o['stages_s_sum']} s) -> {o['results_dir']}")

@@ -154,6 +154,30 @@ def test_front_end_report_rows_focal_and_foot_height():
           "scale": {"glamr": {"person_path_ratio": 1.5, "camera_path_ratio": 1.2, "foot_height_m": -0.04,
                               "gt_foot_height_m": 0.03}}}
     md = front_end_markdown(fe)
-    assert "| focal estimate: fov (deg) est / true | 52.0 / 60.0 (median of 2 of 3 sequences; the render's K used) |" in md
+    assert ("| focal estimate: fov (deg) est / true | 52.0 / 60.0 (median of 2 of 3 sequences; the render's K "
+            "used) |") in md
     assert "| focal estimate: scale error est / true focal (depths and world scale) | 1.17 (1.10 - 1.25) |" in md
     assert "| glamr | 1.50 | 1.20 | -0.04 | 0.03 |" in md and "foot height (m)" in md
+
+
+def test_front_end_report_gathers_the_focal_estimates(tmp_path):
+    from types import SimpleNamespace
+
+    from glamr.scenes.front_end import front_end_report
+
+    def fe(ratio, fov):
+        return {"gt_people": 1, "people_found": 1, "tracks": 1, "false_tracks": 0, "identity_switches": 0,
+                "visible_frames": 10, "detection_recall": 1.0, "frames_tracked": 1.0, "kp2d_error_px_median": 3.0,
+                "depth_error_m_median": 0.2, "depth_ratio_median": 1.0,
+                "camera_motion": {"path_m": 2.0, "gt_path_m": 1.0},
+                "focal": {"true_fov_deg": 60.0, "fov_deg": fov, "focal_ratio": ratio, "focal_px": None if ratio is None else 100.0 * ratio,
+                          "used": False}}
+
+    none = fe(None, None)  # nobody seen well enough: no estimate
+    scenes = [SimpleNamespace(meta={"front_end": fe(0.8, 70.0)}), SimpleNamespace(meta={"front_end": fe(1.2, 52.0)}),
+              SimpleNamespace(meta={"front_end": none})]
+    rep = front_end_report(scenes, tmp_path, [])
+    assert rep["focal"] == {"sequences_estimated": 2, "sequences": 3, "fov_deg_median": 61.0,
+                            "true_fov_deg_median": 60.0, "focal_ratio_median": 1.0, "focal_ratio_range": [0.8, 1.2],
+                            "used": False}
+    assert rep["camera_motion_path_ratio"] == 2.0
