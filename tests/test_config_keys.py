@@ -86,7 +86,7 @@ def test_an_optim_or_method_key_changes_the_result(baseline, tiny_ckpts, overrid
     assert _differs(res, base[together]), f"{override} changed nothing"
 
 
-@pytest.mark.parametrize("term", ["pen", "vo"])
+@pytest.mark.parametrize("term", ["pen", "vo", "vo_chain"])
 def test_the_penetration_and_camera_motion_weights_change_the_fit(term):
     """pen and vo act only with overlapping people / a measured camera motion: on the fitter's tiny inputs."""
     from glamr.config.optim import optim_config
@@ -97,7 +97,7 @@ def test_the_penetration_and_camera_motion_weights_change_the_fit(term):
     def fit(extra):
         optim = optim_config(compose("optimize", ["optim=fast", *extra]).optim)
         x = tiny_inputs(P=2, F=20)  # random joints of two people at one place: their bodies overlap
-        if term == "vo":
+        if term in ("vo", "vo_chain"):
             T = x.T_c2w_init.clone()
             T[:, 0, 3] = torch.arange(20) * 0.05  # the measured camera moves sideways
             x = dataclasses.replace(x, cam_rel=invert(T[1:]) @ T[:-1], cam_rel_w=torch.ones(19))
@@ -125,7 +125,7 @@ def test_optim_variants_override_only_what_they_change():
                 want = given.get("weights", {}).get(term, getattr(default.stages[name].weights, term))
                 assert w == want
     paper = optim_config(compose("optimize", ["optim=paper"]).optim)
-    assert dataclasses.astuple(paper.stages["main"].weights) == (1.0, 1e5, 100.0, 1e4, 1e5, 0.0)
+    assert dataclasses.astuple(paper.stages["main"].weights) == (1.0, 1e5, 100.0, 1e4, 1e5, 0.0, 0.0)
     assert paper.stages["warmup"].solo_vars is None
 
 

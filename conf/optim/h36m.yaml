@@ -1,5 +1,5 @@
 # Human3.6M: the paper's weights (l2d, traj, reg, cam, pen) = (1, 1e5, 100, 1e4, 0): one person per video,
-# no penetration term; no measured camera motion term; the first stage moves trajectories and cameras.
+# no penetration term; no measured camera motion terms (vo, vo_chain); the first stage moves trajectories and cameras.
 defaults:
   - default
   - _self_
@@ -7,6 +7,6 @@ name: h36m
 stages:
   warmup:
     solo_vars: null
-    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0, vo: 0.0}
+    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0, vo: 0.0, vo_chain: 0.0}
   main:
-    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0, vo: 0.0}
+    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0, vo: 0.0, vo_chain: 0.0}

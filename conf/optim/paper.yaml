@@ -1,5 +1,5 @@
 # The paper's 3DPW loss weights (l2d, traj, reg, cam, pen) = (1, 1e5, 100, 1e4, 1e5) on the default schedule;
-# no measured camera motion term; the first stage moves trajectories and cameras.
+# no measured camera motion terms (vo, vo_chain); the first stage moves trajectories and cameras.
 defaults:
   - default
   - _self_
@@ -7,6 +7,6 @@ name: paper
 stages:
   warmup:
     solo_vars: null
-    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 1.0e5, vo: 0.0}
+    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 1.0e5, vo: 0.0, vo_chain: 0.0}
   main:
-    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 1.0e5, vo: 0.0}
+    weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 1.0e5, vo: 0.0, vo_chain: 0.0}

@@ -130,7 +130,7 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
             finally:
                 claims.release(claim)
             infos[f"{name}/{sc.name}"] = {"seconds": info["seconds"], "stopped": info["stopped"],
-                                          "excluded": info["excluded"]}
+                                          "excluded": info["excluded"], "camera_motion": info["camera_motion"]}
             for note in info["stopped"].values():
                 log.warning("%s %s: %s", name, sc.name, note)
             done += 1

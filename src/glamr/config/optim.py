@@ -20,7 +20,9 @@ class LossWeights:
 
     l2d: 2D reprojection; traj: camera-frame root vs the estimator's; reg: trajectory vs the predictor's
     (w_psi inside); cam: camera smoothness; pen: body interpenetration; vo (not in the paper): the cameras'
-    frame-to-frame motion vs a measured one, where the scene record carries it (``cam_rel``), else nothing.
+    frame-to-frame motion vs a measured one, where the scene record carries it (``cam_rel``), else nothing;
+    vo_chain: the cameras' relative pose over the windows ``OptimConfig.vo_windows`` vs the product of the
+    measured steps over the same window (so that slow rotation cannot accumulate step by step).
     """
 
     l2d: float = 1.0
@@ -29,6 +31,7 @@ class LossWeights:
     cam: float = 200.0
     pen: float = 1e3
     vo: float = 1e5
+    vo_chain: float = 1e5
 
 
 @dataclass
@@ -76,6 +79,15 @@ class OptimConfig:
     # R~; the correction fades over this many frames into the gaps (null: off)
     observed_root_fade: Optional[float] = 15.0
     observed_root_sigma: float = 0.0  # frames; Gaussian smoothing of that correction (0: off)
+    # frames; the spans of term vo_chain (each the cameras' pose change over that many frames vs the measured
+    # steps chained); a span as long as the clip or longer is scored once over the whole clip
+    vo_windows: List[int] = field(default_factory=lambda: [4, 16, 64, 256, 1024])
+    # the camera over the clip: auto (static where the measured camera motion, cam_rel, stays below both
+    # thresholds below; moving otherwise and where nothing is measured) | static (one camera pose for every
+    # frame) | moving (a camera per frame)
+    camera_motion: str = "auto"
+    static_max_deg: float = 2.0  # auto: largest measured rotation from the first frame (degrees) still static
+    static_max_m: float = 0.15  # auto: largest measured camera displacement from the first frame (m) still static
     # stages by name, run in this order; a variant config overrides only the keys it changes
     stages: Dict[str, StageConfig] = field(default_factory=_default_stages)
 
@@ -90,6 +102,7 @@ class MethodConfig:
 
 _CHOICES = {"infill": ("model", "slerp"), "trajectory": ("predictor", "camera"), "camera": ("eq1", "static")}
 _VARS = ("traj", "camera")
+CAMERA_MOTION = ("auto", "static", "moving")
 
 
 def _as_object(cfg: Any, cls: type) -> Any:
@@ -123,6 +136,13 @@ def optim_config(cfg: Any) -> OptimConfig:
         raise ValueError(f"optim.observed_root_fade={o.observed_root_fade}: must be > 0 frames, or null (off)")
     if o.camera_gaps not in ("interpolate", "copy"):
         raise ValueError(f"optim.camera_gaps={o.camera_gaps!r}: choose one of ['interpolate', 'copy']")
+    if o.camera_motion not in CAMERA_MOTION:
+        raise ValueError(f"optim.camera_motion={o.camera_motion!r}: choose one of {list(CAMERA_MOTION)}")
+    if not o.vo_windows or any(int(k) < 1 for k in o.vo_windows):
+        raise ValueError(f"optim.vo_windows={list(o.vo_windows)}: one or more spans, each >= 1 frame")
+    for key in ("static_max_deg", "static_max_m"):
+        if getattr(o, key) < 0:
+            raise ValueError(f"optim.{key}={getattr(o, key)}: a threshold must be >= 0")
     for name, st in o.stages.items():
         if st.iters < 0:
             raise ValueError(f"optim.stages.{name}.iters={st.iters}: must be >= 0 (0 skips the stage)")

@@ -15,8 +15,10 @@ import torch
 from ..config.optim import LossWeights, MethodConfig, OptimConfig, StageConfig
 from ..geometry import ego_to_global, invert, make_transform, matrix_to_rot6d, rot6d_to_matrix
 from .losses import (
+    camera_chain_loss,
     camera_frame_loss,
     camera_motion_loss,
+    chain_windows,
     camera_smoothness,
     penetration_loss,
     reprojection_loss,
@@ -45,7 +47,8 @@ class FitInputs:
     root-relative joints of the (infilled) body pose with identity root orientation; j0 ``(P, 3)`` rest
     pelvis (pelvis = trans + j0); kp2d ``(P, F, 24, 3)``; est_c_pelvis ``(P, F, 3)`` and est_c_R
     ``(P, F, 3, 3)`` stage-2 camera-frame root; T_c2w_init ``(F, 4, 4)``; optional measured camera motion
-    cam_rel ``(F-1, 4, 4)`` (``T_{c_{t+1} <- c_t}``) with its weights cam_rel_w ``(F-1,)`` (term ``vo``).
+    cam_rel ``(F-1, 4, 4)`` (``T_{c_{t+1} <- c_t}``) with its weights cam_rel_w ``(F-1,)`` (terms ``vo`` and
+    ``vo_chain``); static_camera: one camera pose for every frame (``T_c2w_init[0]``) instead of one per frame.
     """
 
     K: torch.Tensor
@@ -62,6 +65,7 @@ class FitInputs:
     cam_rel_w: torch.Tensor | None = None
     #: where the trajectories start (None: psi_hat); L_reg still pulls them to psi_hat
     psi_init: torch.Tensor | None = None
+    static_camera: bool = False
 
     @property
     def num_people(self) -> int:
@@ -74,6 +78,15 @@ class FitInputs:
     @property
     def has_camera_motion(self) -> bool:
         return self.cam_rel is not None and self.cam_rel_w is not None and bool((self.cam_rel_w > 0).any())
+
+    def camera_windows(self, spans) -> list[tuple[int, torch.Tensor, torch.Tensor]]:
+        """The measured motion chained over windows of ``spans`` frames (:func:`~glamr.optim.losses.chain_windows`),
+        computed once per spans and kept."""
+        key = tuple(int(k) for k in spans)
+        cache = self.__dict__.setdefault("_camera_windows", {})
+        if key not in cache:
+            cache[key] = chain_windows(self.cam_rel, self.cam_rel_w, key)
+        return cache[key]
 
     @property
     def shared_view(self) -> bool:
@@ -129,6 +142,8 @@ TERMS: dict[str, Callable[[FitState], torch.Tensor | None]] = {
     "cam": lambda s: camera_smoothness(s.T_c2w()),
     "vo": lambda s: (camera_motion_loss(s.T_c2w(), s.inputs.cam_rel, s.inputs.cam_rel_w)
                      if s.inputs.has_camera_motion else None),
+    "vo_chain": lambda s: (camera_chain_loss(s.T_c2w(), s.inputs.camera_windows(s.optim.vo_windows))
+                           if s.inputs.has_camera_motion and not s.inputs.static_camera else None),
     "pen": _penetration,
 }
 
@@ -169,8 +184,10 @@ class GlobalFitter:
             d = (inputs.psi_init - inputs.psi_hat) * inputs.exists.to(dtype)[..., None]
             d[..., 3] = torch.atan2(torch.sin(d[..., 3]), torch.cos(d[..., 3]))
             self.d_psi = (d / self.psi_scale).detach().clone().requires_grad_(True)
-        self.cam_r6 = matrix_to_rot6d(inputs.T_c2w_init[:, :3, :3]).clone().requires_grad_(True)
-        self.cam_pos = inputs.T_c2w_init[:, :3, 3].clone().requires_grad_(True)
+        # a static camera: one pose (the first frame's) for every frame
+        cams = inputs.T_c2w_init[:1] if inputs.static_camera else inputs.T_c2w_init
+        self.cam_r6 = matrix_to_rot6d(cams[:, :3, :3]).clone().requires_grad_(True)
+        self.cam_pos = cams[:, :3, 3].clone().requires_grad_(True)
         radii = torch.tensor(SPHERE_RADII, dtype=dtype)
         from ..body.joints import SMPL_PARENTS
 
@@ -184,7 +201,8 @@ class GlobalFitter:
         return self.x.psi_hat + self.d_psi * self.psi_scale * self._exists_f
 
     def T_c2w(self) -> torch.Tensor:
-        return make_transform(rot6d_to_matrix(self.cam_r6), self.cam_pos)
+        T = make_transform(rot6d_to_matrix(self.cam_r6), self.cam_pos)
+        return T.expand(self.x.num_frames, 4, 4) if self.x.static_camera else T
 
     def world(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(psi, SMPL trans, root rotation, world joints) of the current state."""

@@ -17,6 +17,7 @@ from ..geometry import (
     ego_to_global,
     global_to_ego,
     interpolate_linear,
+    invert as invert_rigid,
     make_transform,
     matrix_to_aa,
     aa_to_matrix,
@@ -26,9 +27,10 @@ from ..geometry import (
 from ..scenes.record import SceneRecord
 from .camera_init import chain_cameras, implied_cameras, init_cameras, placement_to_reference, pose_matrix
 from .fitter import FitInputs
+from .losses import chain_prefix
 from .prepare import SceneBatch
 
-__all__ = ["initialise", "static_camera", "observed_psi"]
+__all__ = ["initialise", "static_camera", "observed_psi", "measured_camera_motion", "camera_motion_mode"]
 
 
 def static_camera(b: SceneBatch) -> torch.Tensor:
@@ -127,9 +129,67 @@ def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Te
     return torch.where(use[..., None], psi_obs, x["psi"])
 
 
-def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: OptimConfig) -> FitInputs:
-    """The :class:`FitInputs` of ``b``: trajectory prior, starting cameras, and the observed start."""
+def measured_camera_motion(scene: SceneRecord) -> tuple[float, float] | None:
+    """The scene's measured camera motion integrated over the clip: ``(degrees, metres)``, the largest rotation
+    and the largest camera displacement of any frame from the first (unmeasured steps count as no motion);
+    None where the scene carries no measured step (``cam_rel_w`` all 0 or absent)."""
+    if scene.cam_rel is None or not bool((np.asarray(scene.cam_rel_w) > 0).any()):
+        return None
+    rel = torch.as_tensor(scene.cam_rel, dtype=torch.float64)
+    rel = torch.where(torch.as_tensor(scene.cam_rel_w > 0)[:, None, None], rel, torch.eye(4, dtype=torch.float64))
+    M = chain_prefix(rel)  # T_{c_t <- c_0}
+    cos = ((M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2] - 1) / 2).clamp(-1.0, 1.0)
+    deg = float(torch.rad2deg(torch.acos(cos)).max())
+    metres = float(invert_rigid(M)[:, :3, 3].norm(dim=-1).max())  # camera t's centre in camera 0's frame
+    return deg, metres
+
+
+def camera_motion_mode(scene: SceneRecord, method: MethodConfig, optim: OptimConfig) -> dict:
+    """Whether the fit takes one camera for the whole clip: ``{"mode": static|moving, "by": ..., "deg", "m"}``.
+
+    ``by``: ``method`` (``method.camera=static``), ``forced`` (``optim.camera_motion`` static | moving),
+    ``measured`` (auto: the measured motion, :func:`measured_camera_motion`, stays within
+    ``optim.static_max_deg`` and ``optim.static_max_m``, or not), ``unmeasured`` (auto without a measurement:
+    moving), ``no_optimization`` (a method that does not optimize keeps its own cameras: moving).
+    """
+    motion = measured_camera_motion(scene)
+    deg, m = motion if motion is not None else (None, None)
+    out = {"deg": deg, "m": m}
+    if method.camera == "static":
+        return {"mode": "static", "by": "method", **out}
+    if not method.optimize:
+        return {"mode": "moving", "by": "no_optimization", **out}
+    if optim.camera_motion != "auto":
+        return {"mode": optim.camera_motion, "by": "forced", **out}
+    if motion is None:
+        return {"mode": "moving", "by": "unmeasured", **out}
+    still = deg <= float(optim.static_max_deg) and m <= float(optim.static_max_m)
+    return {"mode": "static" if still else "moving", "by": "measured", **out}
+
+
+def _level_camera_facing(C_level: torch.Tensor, C_ref: torch.Tensor) -> torch.Tensor:
+    """``C_level`` (a level c2w camera) turned about world z to look the way ``C_ref`` looks, placed at
+    ``C_ref``'s ground position (its height kept): one static camera in the world of the prior."""
+    fl, fr = C_level[:3, 2], C_ref[:3, 2]  # optical axes in the world
+    yaw = torch.atan2(fr[1], fr[0]) - torch.atan2(fl[1], fl[0])
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    Rz = torch.stack([torch.stack([c, -s, c * 0]), torch.stack([s, c, c * 0]),
+                      torch.tensor([0.0, 0.0, 1.0], dtype=C_level.dtype)])
+    pos = torch.cat([C_ref[:2, 3], C_level[2:3, 3]])
+    return make_transform(Rz @ C_level[:3, :3], pos)
+
+
+def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: OptimConfig,
+               mode: dict | None = None) -> FitInputs:
+    """The :class:`FitInputs` of ``b``: trajectory prior, starting cameras, and the observed start.
+
+    ``mode``: :func:`camera_motion_mode` (computed here when None). A static clip fitted with ``method.camera
+    = eq1`` starts from the level camera of :func:`static_camera` turned and placed like the Eq. 1 camera of
+    the first frame where someone is seen, and the trajectories start where that camera sees the people.
+    """
     F = b.exists.shape[1]
+    mode = camera_motion_mode(scene, method, optim) if mode is None else mode
+    static = mode["mode"] == "static"
     C_static = static_camera(b)
     if method.trajectory == "predictor":
         psi_list = _place(b, [b.psi_pred[k, b.frames(k)] for k in range(b.num_people)])
@@ -144,14 +204,18 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         P_c = pose_matrix(b.c_R, b.c_pelvis)
         T_c2w = init_cameras(implied_cameras(P_g, P_c), b.vis, gaps=optim.camera_gaps if method.optimize else "copy")
     cam_rel = cam_rel_w = psi_init = None
+    seen = b.vis.any(0).nonzero()
+    anchor = int(seen[0]) if len(seen) else 0
     if scene.cam_rel is not None and method.camera != "static" and float(np.max(scene.cam_rel_w, initial=0)) > 0:
         cam_rel = torch.as_tensor(scene.cam_rel, dtype=torch.float32)
         cam_rel_w = torch.as_tensor(scene.cam_rel_w, dtype=torch.float32)
-        if method.optimize:  # start from the measured motion, anchored where someone is first seen
-            seen = b.vis.any(0).nonzero()
-            anchor = int(seen[0]) if len(seen) else 0
+        if method.optimize and not static:  # start from the measured motion, anchored where someone is first seen
             T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
             psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, psi=psi), T_c2w)
+    if static and method.camera != "static":
+        T_c2w = _level_camera_facing(C_static, T_c2w[anchor]).expand(F, 4, 4).clone()
+        psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, psi=psi), T_c2w)
     return FitInputs(K=torch.as_tensor(scene.K, dtype=torch.float32), exists=b.exists, vis=b.vis, psi_hat=psi,
                      body_joints=b.body_joints, j0=b.j0, kp2d=b.kp2d, est_c_pelvis=b.c_pelvis, est_c_R=b.c_R,
-                     T_c2w_init=T_c2w, cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init)
+                     T_c2w_init=T_c2w, cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init,
+                     static_camera=static)

@@ -17,6 +17,9 @@ __all__ = [
     "trajectory_regularizer",
     "camera_smoothness",
     "camera_motion_loss",
+    "chain_prefix",
+    "chain_windows",
+    "camera_chain_loss",
     "penetration_loss",
     "PSI_WEIGHTS_PAPER",
 ]
@@ -123,6 +126,56 @@ def camera_motion_loss(T_c2w: torch.Tensor, cam_rel: torch.Tensor, weight: torch
     e_r = (step[:, :3, :3] - cam_rel[:, :3, :3]).square().sum((-1, -2))
     w = weight.to(T_c2w.dtype)
     return ((e_t + rot_weight * e_r) * w).sum() / w.sum().clamp(min=1e-9)
+
+
+def chain_prefix(cam_rel: torch.Tensor) -> torch.Tensor:
+    """``M (F, 4, 4)`` float64: ``M_t = T_{c_t <- c_0}``, the steps ``cam_rel (F-1, 4, 4)`` chained from frame 0
+    (an inclusive scan by doubling: log2 F batched products, no loop over frames)."""
+    M = torch.cat([torch.eye(4, dtype=torch.float64)[None], cam_rel.to(torch.float64)])
+    d = 1
+    while d < M.shape[0]:
+        M = torch.cat([M[:d], M[d:] @ M[:-d]])
+        d *= 2
+    return M
+
+
+def chain_windows(cam_rel: torch.Tensor, weight: torch.Tensor, spans) -> list[tuple[int, torch.Tensor, torch.Tensor]]:
+    """The measured camera motion over windows: ``[(k, rel (F-k, 4, 4), w (F-k,))]`` per span ``k``.
+
+    ``rel[s]`` is ``T_{c_{s+k} <- c_s}``, the product of the measured steps ``cam_rel (F-1, 4, 4)`` from frame
+    ``s`` to ``s+k`` (prefix products by doubling, in float64, then ``M_{s+k} M_s^-1``); ``w[s]`` the
+    smallest step weight inside the window (0: a step in it is unmeasured, the window is not scored). Spans
+    of ``F`` frames or more are clipped to ``F-1`` (the whole clip); duplicates are dropped.
+    """
+    n = int(cam_rel.shape[0])
+    if n < 1:
+        return []
+    M = chain_prefix(cam_rel)
+    out = []
+    for k in sorted({min(int(k), n) for k in spans}):
+        rel = (M[k:] @ invert(M[:-k])).to(cam_rel.dtype)
+        out.append((k, rel, weight.to(cam_rel.dtype).unfold(0, k, 1).amin(-1)))
+    return out
+
+
+def camera_chain_loss(T_c2w: torch.Tensor, windows: list[tuple[int, torch.Tensor, torch.Tensor]],
+                      rot_weight: float = 1.0) -> torch.Tensor:
+    """Lvo_chain: the cameras' relative pose over windows of k frames against the measured steps chained over
+    the same window (:func:`chain_windows`), so that a slow drift, small in every step, cannot accumulate.
+
+    Per window: squared translation error (m) + ``rot_weight`` x squared Frobenius error of the rotation,
+    weighted mean over the window's positions, divided by k (the variance of a chain of k independent step
+    errors grows like k); summed over the spans.
+    """
+    total = T_c2w.new_zeros(())
+    for k, rel, w in windows:
+        if k >= T_c2w.shape[0]:
+            continue
+        cam = invert(T_c2w[k:]) @ T_c2w[:-k]  # maps camera s coordinates to camera s+k
+        e_t = (cam[:, :3, 3] - rel[:, :3, 3]).square().sum(-1)
+        e_r = (cam[:, :3, :3] - rel[:, :3, :3]).square().sum((-1, -2))
+        total = total + ((e_t + rot_weight * e_r) * w).sum() / w.sum().clamp(min=1e-9) / k
+    return total
 
 
 def penetration_loss(

@@ -28,7 +28,7 @@ from ..eval.results import ResultRecord
 from ..geometry import matrix_to_aa
 from ..scenes.record import SceneRecord
 from .fitter import FitResult, fit
-from .initialise import initialise
+from .initialise import camera_motion_mode, initialise
 from .prepare import SceneBatch, prepare_scene
 
 log = logging.getLogger(__name__)
@@ -66,8 +66,16 @@ def optimize_scene(scene: SceneRecord, networks: Networks, method: MethodConfig,
     batch = prepare_scene(scene, keep, networks, method, optim, num_samples, seed)
     t_nets = time.perf_counter() - t0
     res = None
+    info["camera_motion"] = mode = camera_motion_mode(scene, method, optim)
+    if mode["deg"] is not None or mode["mode"] == "static":
+        measured = ("no measured camera motion" if mode["deg"] is None else
+                    f"measured camera motion {mode['deg']:.2f} deg / {mode['m']:.3f} m over the clip")
+        log.info("%s (%s): %s: %s camera (%s)", scene.name, name, measured, mode["mode"],
+                 {"method": "method.camera=static", "forced": f"optim.camera_motion={optim.camera_motion}",
+                  "measured": f"auto, thresholds {optim.static_max_deg} deg / {optim.static_max_m} m",
+                  "no_optimization": "the method does not optimize"}.get(mode["by"], mode["by"]))
     if keep:
-        res = fit(initialise(batch, scene, method, optim), method, optim, progress)
+        res = fit(initialise(batch, scene, method, optim, mode), method, optim, progress)
         info["losses"], info["stopped"] = res.losses, res.stopped
     info["seconds"] = {"networks": round(t_nets, 3), "total": round(time.perf_counter() - t0, 3)}
     return _record(scene, batch, res, networks.body, name, method, info, num_samples, P, F), info
@@ -100,6 +108,7 @@ def _record(scene: SceneRecord, b: SceneBatch, res: FitResult | None, body: Body
                         K=np.asarray(scene.K, np.float32),
                         meta={"method": name, "spec": {"name": name, **dataclasses.asdict(method)},
                               "scene": scene.name, "excluded": info["excluded"], "stopped": info["stopped"],
+                              "camera_motion": info["camera_motion"],
                               "seconds": info["seconds"]})
 
 

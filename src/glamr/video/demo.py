@@ -331,6 +331,10 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
             stages.done("optimize", sig_opt)
             timings["optimize"] = time.perf_counter() - t0
             print(f"==> 3/4 optimized in {timings['optimize']:.1f} s -> {result_path}")
+            cm = oinfo["camera_motion"]
+            print(f"    {cm['mode']} camera ({cm['by']}"
+                  + (f"; measured {cm['deg']:.2f} deg / {cm['m']:.3f} m over the clip" if cm["deg"] is not None else "")
+                  + "; optim.camera_motion=auto|static|moving sets it)")
     finally:
         torch.set_num_threads(prev_threads)
 
@@ -369,7 +373,7 @@ def _run_video(video: Path, cfg: Any, out_dir: Path | None) -> dict[str, Any]:
     summary = {"video": str(video), "frames": info.num_frames, "fps": info.fps, "capture_fps": fps,
                "image_size": list(info.image_size), "people": len(scene.persons), "out_dir": str(out), "files": files,
                "reprojection_px": reproj, "world": world, "ground": result.meta.get("ground"),
-               "focal_estimate": focal_est,
+               "focal_estimate": focal_est, "camera_motion": result.meta.get("camera_motion"),
                "seconds": {k: round(v, 2) for k, v in timings.items()},
                "config": {"fov_deg": float(cfg.fov_deg), "focal": cfg.focal, "optim": str(cfg.optim.name)},
                "K": np.asarray(scene.K).tolist()}
