@@ -71,6 +71,8 @@ def _differs(a, b) -> bool:
     ("optim.stages.main.iters=3", True),
     ("optim.stages.main.vars=[camera]", True),
     ("optim.stages.warmup.solo_vars=null", False),
+    ("optim.stages.common.iters=0", True),
+    ("optim.stages.common.weights.reg=0.0", True),
     ("optim.stages.main.weights.l2d=0.0", True),
     ("optim.stages.main.weights.traj=0.0", True),
     ("optim.stages.main.weights.reg=0.0", True),
@@ -114,7 +116,7 @@ def test_optim_variants_override_only_what_they_change():
     default = optim_config(compose("optimize", []).optim)
     for f in sorted((REPO / "conf" / "optim").glob("*.yaml")):
         o = optim_config(compose("optimize", [f"optim={f.stem}"]).optim)
-        assert o.name == f.stem and list(o.stages) == ["warmup", "main"]
+        assert o.name == f.stem and list(o.stages) == ["warmup", "main", "common"]
         written = OmegaConf.load(f)
         for name, st in o.stages.items():
             given = written.get("stages", {}).get(name, {})
@@ -127,6 +129,7 @@ def test_optim_variants_override_only_what_they_change():
     paper = optim_config(compose("optimize", ["optim=paper"]).optim)
     assert dataclasses.astuple(paper.stages["main"].weights) == (1.0, 1e5, 100.0, 1e4, 1e5, 0.0)
     assert paper.stages["warmup"].solo_vars is None
+    assert paper.stages["common"].iters == 0 and default.stages["common"].vars == ["common"]  # not in the paper
 
 
 @pytest.mark.parametrize("key", ["depth_drift_std", "depth_drift_time", "depth_noise_std", "lateral_noise_std",

@@ -6,3 +6,4 @@ name: fast
 stages:
   warmup: {iters: 20}
   main: {iters: 50}
+  common: {iters: 30}

@@ -10,3 +10,4 @@ stages:
     weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0, vo: 0.0}
   main:
     weights: {l2d: 1.0, traj: 1.0e5, reg: 100.0, cam: 1.0e4, pen: 0.0, vo: 0.0}
+  common: {iters: 0}  # not in the paper

@@ -35,7 +35,8 @@ class LossWeights:
 class StageConfig:
     """One optimization stage (its name is its key in ``OptimConfig.stages``)."""
 
-    # the variables moved: traj (every person's egocentric trajectory offsets), camera (per-frame cameras)
+    # the variables moved: traj (every person's egocentric trajectory offsets), camera (per-frame cameras),
+    # common (the scene's common motion: per frame one yaw and ground-plane shift of every person and the camera)
     vars: List[str] = field(default_factory=lambda: ["traj", "camera"])
     # the variables when no two people are visible in the same frame and no camera motion is measured
     # (null: ``vars``): there every data term is unchanged by moving a trajectory and the cameras together
@@ -47,8 +48,13 @@ class StageConfig:
 
 def _default_stages() -> Dict[str, StageConfig]:
     # a short first stage at a higher rate moving only the cameras where nobody is seen together, then the
-    # paper's 500 iterations at lr 1e-3
-    return {"warmup": StageConfig(solo_vars=["camera"], lr=1e-2, iters=200), "main": StageConfig()}
+    # paper's 500 iterations at lr 1e-3, then the scene's common motion alone: no data term sees it (moving
+    # everybody and the camera together changes no reprojection, camera-frame root or penetration), so it is
+    # set by L_reg alone, i.e. the common motion is the predictor's (L_cam would pull it towards a still camera;
+    # L_vo, where the camera's motion is measured, does see it)
+    common = StageConfig(vars=["common"], lr=1e-3, iters=300,
+                         weights=LossWeights(l2d=0.0, traj=0.0, reg=1.0, cam=0.0, pen=0.0, vo=1e5))
+    return {"warmup": StageConfig(solo_vars=["camera"], lr=1e-2, iters=200), "main": StageConfig(), "common": common}
 
 
 @dataclass
@@ -89,7 +95,7 @@ class MethodConfig:
 
 
 _CHOICES = {"infill": ("model", "slerp"), "trajectory": ("predictor", "camera"), "camera": ("eq1", "static")}
-_VARS = ("traj", "camera")
+_VARS = ("traj", "camera", "common")
 
 
 def _as_object(cfg: Any, cls: type) -> Any:

@@ -13,7 +13,7 @@ from typing import Callable, Iterable, Mapping
 import torch
 
 from ..config.optim import LossWeights, MethodConfig, OptimConfig, StageConfig
-from ..geometry import ego_to_global, invert, make_transform, matrix_to_rot6d, rot6d_to_matrix
+from ..geometry import ego_to_global, global_to_ego, invert, make_transform, matrix_to_rot6d, rot6d_to_matrix, rot_z
 from .losses import (
     camera_frame_loss,
     camera_motion_loss,
@@ -178,19 +178,62 @@ class GlobalFitter:
         self._bone_parent = torch.tensor([p for p in SMPL_PARENTS if p >= 0])
         self.sphere_radii = torch.cat([radii, 0.5 * (radii[self._bone_child] + radii[self._bone_parent])])
         self._exists_f = inputs.exists.to(dtype)[..., None]
+        # the scene's common motion (variables ``common``): per frame a yaw and a ground-plane translation applied
+        # to every person and to the camera, as increments (yaw rate rad/frame, dx, dy m/frame) summed over
+        # time; no data term sees it, only L_reg (and L_cam, L_vo). The yaw turns about ``_pivot``, the mean
+        # starting pelvis of the people in the track at that frame.
+        F = inputs.num_frames
+        self.d_common = torch.zeros(F, 3, dtype=dtype, requires_grad=True)
+        self._common_on = False
+        # Adam step of the increments relative to the stage lr: a yaw rate of lr rad/frame turns a person 10 m
+        # from the pivot by 10 lr m/frame, so the yaw steps are scaled down
+        self._common_scale = inputs.psi_hat.new_tensor([0.1, 1.0, 1.0])
+        with torch.no_grad():
+            t0, _ = ego_to_global(inputs.psi_hat)
+            ex = inputs.exists.to(dtype)
+            n = ex.sum(0)
+            piv = ((t0[..., :2] + inputs.j0[:, None, :2]) * ex[..., None]).sum(0) / n.clamp(min=1)[:, None]
+            if bool((n > 0).any()):
+                idx = torch.arange(F)
+                has = torch.nonzero(n > 0).squeeze(-1)
+                piv = piv[has[(idx[:, None] - has[None]).abs().argmin(1)]]
+        self._pivot = piv
 
     # -- forward model ---------------------------------------------------------------------------------
     def psi(self) -> torch.Tensor:
         return self.x.psi_hat + self.d_psi * self.psi_scale * self._exists_f
 
+    def common(self) -> torch.Tensor | None:
+        """The common motion ``(F, 4, 4)`` (world -> world) at every frame; None while it is the identity."""
+        if not self._common_on:
+            return None
+        acc = torch.cumsum(self.d_common * self._common_scale, dim=0)
+        Rz = rot_z(acc[:, 0])
+        piv = torch.cat([self._pivot, self._pivot.new_zeros(self._pivot.shape[0], 1)], dim=-1)
+        t = piv - (Rz @ piv[..., None])[..., 0] + torch.cat([acc[:, 1:], acc.new_zeros(acc.shape[0], 1)], dim=-1)
+        return make_transform(Rz, t)
+
     def T_c2w(self) -> torch.Tensor:
-        return make_transform(rot6d_to_matrix(self.cam_r6), self.cam_pos)
+        C = make_transform(rot6d_to_matrix(self.cam_r6), self.cam_pos)
+        W = self.common()
+        return C if W is None else W @ C
 
     def world(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(psi, SMPL trans, root rotation, world joints) of the current state."""
         psi = self.psi()
         trans, R = ego_to_global(psi)
         pelvis = trans + self.x.j0[:, None, :]
+        W = self.common()
+        if W is not None:
+            # every person moved with the scene where its track exists; psi changes by what the move changes in
+            # the egocentric steps (dx, dy, dphi; a turn about world z leaves the height and eta as they are)
+            ex = self.x.exists[..., None]
+            R1 = torch.where(ex[..., None], W[None, :, :3, :3] @ R, R)
+            pelvis = torch.where(ex, torch.einsum("fij,pfj->pfi", W[:, :3, :3], pelvis) + W[None, :, :3, 3], pelvis)
+            trans1 = pelvis - self.x.j0[:, None, :]
+            d = global_to_ego(trans1, R1) - global_to_ego(trans, R)
+            d = torch.cat([d[..., :3], torch.atan2(torch.sin(d[..., 3:4]), torch.cos(d[..., 3:4])), d[..., 4:]], -1)
+            psi, trans, R = torch.where(ex, psi + d, psi), trans1, R1
         joints = torch.einsum("pfij,pfkj->pfki", R, self.x.body_joints) + pelvis[:, :, None, :]
         return psi, trans, R, joints
 
@@ -216,15 +259,17 @@ class GlobalFitter:
 
     # -- optimization ----------------------------------------------------------------------------------
     def _params(self, names: Iterable[str]) -> list[torch.Tensor]:
-        table = {"traj": [self.d_psi], "camera": [self.cam_r6, self.cam_pos]}
+        table = {"traj": [self.d_psi], "camera": [self.cam_r6, self.cam_pos], "common": [self.d_common]}
+        if "common" in names:
+            self._common_on = True
         return [p for n in names for p in table[n]]
 
     def _snapshot(self) -> list[torch.Tensor]:
-        return [p.detach().clone() for p in (self.d_psi, self.cam_r6, self.cam_pos)]
+        return [p.detach().clone() for p in (self.d_psi, self.cam_r6, self.cam_pos, self.d_common)]
 
     def _restore(self, snap: list[torch.Tensor]) -> None:
         with torch.no_grad():
-            for p, s in zip((self.d_psi, self.cam_r6, self.cam_pos), snap):
+            for p, s in zip((self.d_psi, self.cam_r6, self.cam_pos, self.d_common), snap):
                 p.copy_(s)
 
     def run_stage(self, name: str, stage: StageConfig) -> tuple[dict[str, list[float]], str | None]:
