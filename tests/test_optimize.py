@@ -427,7 +427,8 @@ def test_a_misplaced_person_is_moved_as_a_whole(place_step_scale):
                   kp2d=w["kp"], est_c_pelvis=w["c_pelvis"], est_c_R=w["c_R"], T_c2w_init=w["T_c2w"])
     optim = optim_config(compose("optimize", []).optim)
     assert optim.place_step_scale == 1.0  # the default
-    stages = {k: dataclasses.replace(st, vars=["traj"], solo_vars=None) for k, st in optim.stages.items()}  # cameras held
+    stages = {k: dataclasses.replace(st, vars=["traj"], solo_vars=None)  # cameras held; the data-fitting stages
+              for k, st in optim.stages.items() if k != "common"}
     optim = dataclasses.replace(optim, place_step_scale=place_step_scale, stages=stages)
     res = GlobalFitter(x, optim, progress=False).run(optim.stages)
     err = (res.trans[0] - w["trans"][0]).norm(dim=-1)
