@@ -172,12 +172,13 @@ def prepare_scenes(
         save_scene(sc, out / f"{safe_name(sc.name)}.npz")  # a name from data is never a path
     from .summary import format_summary, split_summary
 
-    summary = split_summary(scenes)
+    # what a generated split looks like (distances, sizes, visibility; python -m glamr.scenes.summary DIR)
+    summary = split_summary(scenes) if cfg.name in ("synthetic", "rendered") else None
     write_json_atomic(index, {"dataset": _plain(cfg), "body": _plain(body_cfg), "data": _plain(data_cfg),
                               "sequences": [s.name for s in scenes], "key": key,
                               "seconds": round(time.perf_counter() - t0, 3), "summary": summary})
-    log.info("wrote %d scenes to %s in %.1f s\n%s", len(scenes), out, time.perf_counter() - t0,
-             format_summary(summary))
+    log.info("wrote %d scenes to %s in %.1f s%s", len(scenes), out, time.perf_counter() - t0,
+             "" if summary is None else "\n" + format_summary(summary))
     return out
 
 
