@@ -182,7 +182,8 @@ def test_optimize_on_3dpw_format(tmp_path, tiny_ckpts):
 
     from glamr.optimize import optimize
 
-    syn = compose("evaluate", ["estimator@dataset.estimator=clean", "results=x"], output_dir=tmp_path / "syn")
+    syn = compose("evaluate", ["estimator@dataset.estimator=clean", "dataset.track_span=scene", "results=x"],
+                  output_dir=tmp_path / "syn")  # whole-motion tracks (the 3DPW writer needs every frame)
     _write_3dpw(tmp_path / "3dpw", syn)
     cfg = optimize_cfg(tmp_path, tiny_ckpts, ["dataset=3dpw", f"dataset.root={tmp_path}/3dpw", "dataset.image_size=[1280,720]",
                                               "run=[glamr,no_opt]"], synthetic=False)

@@ -50,7 +50,7 @@ def _write_3dpw(root, cfg, name="downtown_test_00"):
 
 
 def test_3dpw_loader(cfg_factory, tmp_path):
-    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "results=x"])
+    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "dataset.track_span=scene", "results=x"])
     ref = _write_3dpw(tmp_path / "3dpw", syn)
     cfg = cfg_factory("evaluate", ["dataset=3dpw", f"dataset.root={tmp_path}/3dpw", "results=x",
                                    "estimator@dataset.estimator=clean", "dataset.image_size=[1280,720]"])
@@ -124,7 +124,7 @@ def _write_hybrik_res(path, ref, person, K, first, camsys=True):
 
 @pytest.mark.parametrize("camsys", [True, False])
 def test_3dpw_with_hybrik_res_pk_files(cfg_factory, tmp_path, camsys):
-    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "results=x"])
+    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "dataset.track_span=scene", "results=x"])
     ref = _write_3dpw(tmp_path / "3dpw", syn)
     K = ref.K.astype(np.float64)
     seen = [_write_hybrik_res(tmp_path / "est" / "downtown_test_00" / f"person{i}" / "res.pk", ref, i, K,
@@ -153,7 +153,7 @@ def test_3dpw_simulated_estimates_are_flagged(cfg_factory, tmp_path, caplog):
     from glamr.eval.report import evaluate_results, write_report
     from glamr.eval.results import result_from_scene, save_result
 
-    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "results=x"])
+    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "dataset.track_span=scene", "results=x"])
     _write_3dpw(tmp_path / "3dpw", syn)
     cfg = cfg_factory("evaluate", ["dataset=3dpw", f"dataset.root={tmp_path}/3dpw", "results=x",
                                    "dataset.image_size=[1280,720]"])
