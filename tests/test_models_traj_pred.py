@@ -10,7 +10,7 @@ import torch
 from glamr.geometry import aa_to_matrix, ego_to_global, global_to_ego, heading_angle, rot_z
 from glamr.models.baselines import standing_still, walk_straight
 from glamr.models.infiller import InfillerModule
-from glamr.models.metrics import root_errors
+from glamr.models.metrics import path_stats, root_errors
 from glamr.models.traj_pred import TrajPredModule, canonicalize, jitter_pose, predict_trajectory, psi_to_global
 
 torch.set_num_threads(1)
@@ -100,6 +100,58 @@ def test_trajectory_baselines_and_errors():
     assert float(e["pos"]) < 1e-5 and float(e["heading_deg"]) < 1e-3
     still = root_errors(*standing_still(t, R), t, R)
     assert abs(float(still["final_pos"]) - 1.0) < 1e-5 and abs(float(still["pos"]) - 0.5) < 1e-5
+
+
+def _upright(phi):
+    """Root orientations of a body standing upright with heading angles ``phi (..., T)``."""
+    return rot_z(phi) @ rot_z(torch.tensor(math.pi)) @ aa_to_matrix(torch.tensor([math.pi / 2, 0.0, 0.0]))
+
+
+def test_path_stats_by_hand():
+    # (0,0) -> (1,0) -> (1,2) -> (1,2): 1 + 2 + 0 = 3 m; heading 0, 90, 180, 270 (= -90) deg: three left
+    # quarter turns, +270 deg (the last step wraps from 180 to -90, still +90)
+    t = torch.tensor([[[0.0, 0, 0.9], [1, 0, 0.9], [1, 2, 0.9], [1, 2, 0.9]]])
+    R = _upright(torch.tensor([[0.0, 90.0, 180.0, -90.0]]) * math.pi / 180)
+    p = path_stats(t, R)
+    assert torch.allclose(p["length"], torch.tensor([3.0])) and torch.allclose(p["turn_deg"], torch.tensor([270.0]), atol=1e-3)
+    # the last frame padded: its step counts 0
+    p = path_stats(t, R, torch.tensor([[True, True, True, False]]))
+    assert torch.allclose(p["length"], torch.tensor([3.0])) and torch.allclose(p["turn_deg"], torch.tensor([180.0]), atol=1e-3)
+    # a right turn is negative
+    p = path_stats(t, _upright(torch.tensor([[0.0, -20.0, -40.0, -45.0]]) * math.pi / 180))
+    assert torch.allclose(p["turn_deg"], torch.tensor([-45.0]), atol=1e-3)
+
+
+def test_speed_ratio_and_turn_sign_in_the_test_step(model):
+    """The baselines' speed ratio and turn columns, by hand: window 0 walks 0.05 m/frame straight ahead,
+    window 1 walks the same speed along a left turn of 58 deg (a turning window), window 2 stands."""
+    from glamr.geometry import matrix_to_aa
+
+    T = 30
+    phi = torch.stack([torch.zeros(T), torch.linspace(0, 1.0, T), torch.zeros(T)])  # rad
+    step = torch.stack([torch.full((T,), 0.05), torch.full((T,), 0.05), torch.zeros(T)])
+    R = _upright(phi)
+    fwd = torch.stack([-torch.sin(phi), torch.cos(phi)], -1)  # heading vector in the xy plane
+    xy = torch.cumsum(fwd * step[..., None], dim=1) - fwd[:, :1] * step[:, :1, None]
+    trans = torch.cat([xy, torch.full((3, T, 1), 0.9)], -1)
+    pose = torch.zeros(3, T, 23, 3)
+    batch = {"body_pose": pose, "root_orient": matrix_to_aa(R), "trans": trans,
+             "joints_local": model.body(pose).joints, "pad_mask": torch.ones(3, T, dtype=torch.bool)}
+    m = model.test_metrics
+    for v in m.values():
+        v.reset()
+    model.eval()
+    model._eval_step(batch, 0, "test", m)
+    assert float(m["turning_windows"].compute()) == 1.0
+    # standing still: no path (ratio 0), no turn (sign wrong on the one turning window, error 57.3 deg)
+    assert float(m["still_speed_ratio"].compute()) == 0.0
+    assert float(m["still_turn_sign_acc"].compute()) == 0.0
+    assert abs(float(m["still_turn_err_deg"].compute()) - math.degrees(1.0)) < 0.05
+    # straight at the true mean speed: the true path length (ratio 1), no turn
+    assert abs(float(m["straight_speed_ratio"].compute()) - 1.0) < 1e-4
+    assert abs(float(m["straight_turn_err_deg"].compute()) - math.degrees(1.0)) < 0.05
+    # the posterior reconstruction and samples give values in range
+    assert 0.0 <= float(m["model_turn_sign_acc"].compute()) <= 1.0 and float(m["model_speed_ratio"].compute()) >= 0
 
 
 def test_prediction_at_another_frame_rate_keeps_the_frame_count(model):

@@ -1,5 +1,5 @@
 """What training / validation log: PA-MPJPE (the one of :mod:`glamr.eval.metrics`, mm), root-trajectory
-errors and a weighted mean.
+errors, path length and net turn of a trajectory, and a weighted mean.
 
 Positions are metres in; PA-MPJPE comes out in millimetres, root errors in metres / degrees.
 """
@@ -13,7 +13,10 @@ from torchmetrics import Metric
 from ..eval.metrics import pa_mpjpe
 from ..geometry import heading_angle, wrap_angle
 
-__all__ = ["pa_mpjpe", "root_errors", "WeightedMean"]
+__all__ = ["pa_mpjpe", "root_errors", "path_stats", "TURN_THRESHOLD_DEG", "WeightedMean"]
+
+#: a window whose true net turn exceeds this (degrees, either way) is a turning window
+TURN_THRESHOLD_DEG = 30.0
 
 
 def root_errors(pred_trans: torch.Tensor, pred_R: torch.Tensor, gt_trans: torch.Tensor, gt_R: torch.Tensor,
@@ -37,6 +40,23 @@ def root_errors(pred_trans: torch.Tensor, pred_R: torch.Tensor, gt_trans: torch.
         "heading_deg": (dphi * w).sum(-1) / n,
         "height": (dz * w).sum(-1) / n,
     }
+
+
+def path_stats(trans: torch.Tensor, R: torch.Tensor, mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """Path length and net turn per sequence ``(...)`` of a trajectory ``trans (..., T, 3)``, ``R (..., T, 3, 3)``.
+
+    ``length``: planar distance travelled (m, the sum of the frame-to-frame xy steps between real frames);
+    ``turn_deg``: the net heading change (degrees, + = to the left / counter-clockwise seen from above), the
+    sum of the frame-to-frame heading changes each wrapped to (-180, 180], so a turn of more than half a
+    circle counts in full. ``mask (..., T)`` True = real frame (steps touching a padded frame count 0).
+    """
+    step_ok = torch.ones(trans.shape[:-2] + (trans.shape[-2] - 1,), dtype=trans.dtype, device=trans.device)
+    if mask is not None:
+        step_ok = (mask[..., 1:] & mask[..., :-1]).to(trans.dtype)
+    step = (trans[..., 1:, :2] - trans[..., :-1, :2]).norm(dim=-1)
+    h = heading_angle(R)
+    dh = wrap_angle(h[..., 1:] - h[..., :-1])
+    return {"length": (step * step_ok).sum(-1), "turn_deg": (dh * step_ok).sum(-1) * (180.0 / math.pi)}
 
 
 class WeightedMean(Metric):

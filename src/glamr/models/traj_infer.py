@@ -15,7 +15,7 @@ import torch
 from ..data.resample import CANONICAL_FPS, resample_times
 from ..geometry import PSI_DIM, aa_to_matrix, ego_to_global, global_to_ego, matrix_to_aa, slerp_rotvec
 from .baselines import standing_still, walk_straight
-from .metrics import root_errors
+from .metrics import TURN_THRESHOLD_DEG, root_errors
 
 __all__ = ["predict_trajectory", "evaluate_sequences", "format_table"]
 
@@ -52,16 +52,27 @@ def evaluate_sequences(model: Any, arrays: Any, max_frames: int | None = None) -
     return {r: {e: v / max(total, 1.0) for e, v in errs.items()} for r, errs in sums.items()}
 
 
-def format_table(table: dict[str, dict[str, float]], window: int, num_samples: int, title: str | None = None) -> str:
+def format_table(table: dict[str, dict[str, float]], window: int, num_samples: int, title: str | None = None,
+                 turning: int | None = None) -> str:
+    """The predictor's evaluation table; the speed-ratio and turn columns when ``table`` has them, ``turning``
+    the number of turning windows they were computed on."""
     names = {"model": "CVAE (prior mean)", "recon": "CVAE reconstruction (posterior)",
              "best": f"CVAE best-of-{num_samples}", "still": "baseline: standing still",
              "straight": "baseline: straight at mean speed"}
     head = title or f"Root trajectory errors over {window}-frame windows (aligned at frame 0)"
     table = {r: e for r, e in table.items() if e}
-    lines = [head, f"{'':<34}{'mean pos (m)':>13}{'final pos (m)':>14}{'heading (deg)':>14}{'height (m)':>11}"]
+    path = all("speed_ratio" in e for e in table.values())
+    cols = f"{'':<34}{'mean pos (m)':>13}{'final pos (m)':>14}{'heading (deg)':>14}{'height (m)':>11}"
+    if path:
+        cols += f"{'speed ratio':>12}{'turn sign':>10}{'turn err (deg)':>15}"
+        head += f"; turn columns over {turning if turning is not None else '?'} window(s) turning > {TURN_THRESHOLD_DEG:g} deg"
+    lines = [head, cols]
     for r, e in table.items():
-        lines.append(f"{names.get(r, r):<34}{e['pos']:13.3f}{e['final_pos']:14.3f}{e['heading_deg']:14.2f}"
-                     f"{e['height']:11.3f}")
+        line = (f"{names.get(r, r):<34}{e['pos']:13.3f}{e['final_pos']:14.3f}{e['heading_deg']:14.2f}"
+                f"{e['height']:11.3f}")
+        if path:
+            line += f"{e['speed_ratio']:12.3f}{e['turn_sign_acc']:10.2f}{e['turn_err_deg']:15.1f}"
+        lines.append(line)
     return "\n".join(lines)
 
 

@@ -20,6 +20,7 @@ from typing import Any
 import roma
 import torch
 from torch import nn
+from torchmetrics import SumMetric
 
 from ..body import JOINT_INDEX, build_body_model
 from ..config import to_plain as _plain
@@ -35,7 +36,7 @@ from .baselines import standing_still, walk_straight
 from .components import MLP, BiLSTM, masked_mean
 from .cvae import CVAE, DiagGaussian, GaussianHead
 from .module import CVAEModule
-from .metrics import WeightedMean, root_errors
+from .metrics import TURN_THRESHOLD_DEG, WeightedMean, path_stats, root_errors
 
 __all__ = ["TrajPredNet", "TrajPredModule", "predict_trajectory", "evaluate_sequences", "canonicalize",
            "psi_to_global", "jitter_pose", "randomize_arms", "ARM_JOINTS", "TORSO_JOINTS"]
@@ -236,8 +237,13 @@ class TrajPredModule(CVAEModule):
         self.net = TrajPredNet(**net, kl_weight=kl_weight)
         self.rows = ("model", "recon", "best", "still", "straight")
         self.errs = ("pos", "final_pos", "heading_deg", "height")
-        self.val_metrics = nn.ModuleDict({f"{r}_{e}": WeightedMean() for r in self.rows for e in self.errs})
-        self.test_metrics = nn.ModuleDict({f"{r}_{e}": WeightedMean() for r in self.rows for e in self.errs})
+        # per window: speed ratio (predicted / true path length; the mean weights windows by their true
+        # length, i.e. total predicted over total true length), and on turning windows (|true net turn| >
+        # TURN_THRESHOLD_DEG) whether the predicted net turn has the true one's sign, and its error (deg)
+        self.path_errs = ("speed_ratio", "turn_sign_acc", "turn_err_deg")
+        names = [f"{r}_{e}" for r in self.rows for e in self.errs + self.path_errs] + ["turning_windows"]
+        self.val_metrics = nn.ModuleDict({k: SumMetric() if k == "turning_windows" else WeightedMean() for k in names})
+        self.test_metrics = nn.ModuleDict({k: SumMetric() if k == "turning_windows" else WeightedMean() for k in names})
 
     def augment_pose(self, pose: torch.Tensor) -> torch.Tensor:
         """The training augmentations of ``pose (B, T, 23, 3)`` (``arm_aug_*``, ``torso_aug_deg``,
@@ -271,9 +277,22 @@ class TrajPredModule(CVAEModule):
         pad = cond["pad"]
         n = pad.sum(-1).to(gt_t.dtype)
 
+        gt_path = path_stats(gt_t, gt_R, pad)
+        turning = gt_path["turn_deg"].abs() > TURN_THRESHOLD_DEG
+
+        def with_path(e: dict[str, torch.Tensor], t: torch.Tensor, R: torch.Tensor) -> dict[str, torch.Tensor]:
+            p = path_stats(t, R, pad.expand(t.shape[:-1]))
+            return dict(e, speed_ratio=p["length"] / gt_path["length"].clamp(min=1e-6),
+                        turn_sign_acc=(torch.sign(p["turn_deg"]) == torch.sign(gt_path["turn_deg"])).to(t.dtype),
+                        turn_err_deg=(p["turn_deg"] - gt_path["turn_deg"]).abs())
+
         def errors(psi_norm: torch.Tensor) -> dict[str, torch.Tensor]:
             t, R = psi_to_global(self.net.denormalize(psi_norm))
-            return root_errors(t, R, gt_t.expand_as(t), gt_R.expand_as(R), pad.expand(t.shape[:-1]))
+            e = root_errors(t, R, gt_t.expand_as(t), gt_R.expand_as(R), pad.expand(t.shape[:-1]))
+            return with_path(e, t, R)
+
+        def baseline(t: torch.Tensor, R: torch.Tensor) -> dict[str, torch.Tensor]:
+            return with_path(root_errors(t, R, gt_t, gt_R, pad), t, R)
 
         N = max(1, int(self.hparams.num_samples))
         gen = torch.Generator(device="cpu").manual_seed(2000 + batch_idx)
@@ -284,28 +303,38 @@ class TrajPredModule(CVAEModule):
             "model": errors(self.net.sample(cond, mean=True)),
             "recon": errors(self.net.reconstruct(cond, target)),
             "best": {k: v.gather(0, best_i[None]).squeeze(0) for k, v in best_e.items()},
-            "still": root_errors(*standing_still(gt_t, gt_R), gt_t, gt_R, pad),
-            "straight": root_errors(*walk_straight(gt_t, gt_R, pad), gt_t, gt_R, pad),
+            "still": baseline(*standing_still(gt_t, gt_R)),
+            "straight": baseline(*walk_straight(gt_t, gt_R, pad)),
         }
+        weight = {"speed_ratio": gt_path["length"], "turn_sign_acc": turning.to(n.dtype),
+                  "turn_err_deg": turning.to(n.dtype)}
         for r, errs in rows.items():
             for e, v in errs.items():
                 key = f"{r}_{e}"
-                metrics[key].update(v, n)
-                name = f"{stage}/{e}_err" if r == "model" else f"{stage}/{r}_{e}_err"
+                metrics[key].update(v, weight.get(e, n))
+                if e in self.path_errs:
+                    name = f"{stage}/{e}" if r == "model" else f"{stage}/{r}_{e}"
+                else:
+                    name = f"{stage}/{e}_err" if r == "model" else f"{stage}/{r}_{e}_err"
                 self.log(name, metrics[key], on_step=False, on_epoch=True, batch_size=B)
+        metrics["turning_windows"].update(turning.sum().to(n.dtype))
+        self.log(f"{stage}/turning_windows", metrics["turning_windows"], on_step=False, on_epoch=True, batch_size=B)
 
     def on_test_epoch_end(self) -> None:
-        table = {r: {e: float(self.test_metrics[f"{r}_{e}"].compute()) for e in self.errs} for r in self.rows}
+        table = {r: {e: float(self.test_metrics[f"{r}_{e}"].compute()) for e in self.errs + self.path_errs}
+                 for r in self.rows}
+        turning = int(self.test_metrics["turning_windows"].compute())
         seq_table = None
-        # whole held-out sequences, when the data module exposes its prepared test split (MotionDataModule)
-        splits = getattr(getattr(self.trainer, "datamodule", None), "splits", None)
-        if isinstance(splits, dict) and "test" in splits and hasattr(splits["test"], "offsets"):
-            seq_table = evaluate_sequences(self, splits["test"])
+        # whole held-out sequences: those the test windows were cut from (a WindowDataset's prepared split;
+        # under data=mix with test_source, that member's only)
+        arrays = getattr(getattr(_first(getattr(self.trainer, "test_dataloaders", None)), "dataset", None), "a", None)
+        if arrays is not None and hasattr(arrays, "offsets"):
+            seq_table = evaluate_sequences(self, arrays)
             for r, errs in seq_table.items():
                 for e, v in errs.items():
                     self.log(f"test/seq_{e}_err" if r == "model" else f"test/seq_{r}_{e}_err", v)
         if self.trainer is None or self.trainer.is_global_zero:
-            print(format_table(table, int(self.hparams.window), int(self.hparams.num_samples)))
+            print(format_table(table, int(self.hparams.window), int(self.hparams.num_samples), turning=turning))
             if seq_table:
                 print(format_table(seq_table, 0, int(self.hparams.num_samples),
                                    title="Root trajectory errors over whole test sequences (aligned at frame 0)"))
@@ -313,6 +342,11 @@ class TrajPredModule(CVAEModule):
     def predict(self, body_pose: Any, **kwargs: Any) -> dict[str, torch.Tensor]:
         """See :func:`predict_trajectory`."""
         return predict_trajectory(self, body_pose, **kwargs)
+
+
+def _first(loaders: Any) -> Any:
+    """The first of Lightning's ``trainer.test_dataloaders`` (one loader or a list of them)."""
+    return loaders[0] if isinstance(loaders, (list, tuple)) and loaders else loaders
 
 
 # the inference API and whole-sequence evaluation live in traj_infer.py
