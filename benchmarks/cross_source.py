@@ -6,17 +6,20 @@
 
 Rows: the checkpoints (``LABEL=PATH``, the label names what it was trained on); columns: the sources
 (``NAME=synthetic`` or ``NAME=<folder of .bvh files>``; default: procedural, the shared Bandai locomotion and
-CMU dance folders). Each column is a member of one ``data=mix`` (``glamr.data.mix``) composed through the real
-config (``--override`` adds config overrides, e.g. ``data.num_sequences=64``) with the checkpoint's window:
-the test windows, occlusion masks and metrics are the project's own, scored by the LightningModule's test
-step exactly as ``train.py ... train=false ckpt_path=... data=mix`` scores each member. ``--all NAME`` scores
+CMU dance folders). Each column is that source's data module (``data=synthetic`` / ``data=bvh data.root=...``)
+composed through the real config (``--override`` adds config overrides, e.g. ``data.num_sequences=64``) with the
+checkpoint's window: the test windows, occlusion masks and metrics are the project's own, scored by the
+LightningModule's test step. A member of ``data=mix`` keeps that source's own test clips and windows, so
+each column is also what ``train.py ... train=false ckpt_path=... data=mix`` reports for that member. ``--all NAME`` scores
 every clip of that source (train, val and test) instead of its test clips: only fair for networks that never
 trained on it. Prints markdown tables; ``--json FILE`` also writes every number.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
+import io
 import os
 import sys
 from pathlib import Path
@@ -41,14 +44,14 @@ def _pairs(items: list[str], what: str) -> list[tuple[str, str]]:
     return out
 
 
-def _member(name: str, value: str) -> str:
+def _source_overrides(name: str, value: str) -> list[str]:
     from glamr.utils.errors import UserError
 
     if value == "synthetic":
-        return f"{{name: {name}, source: synthetic, weight: 1.0}}"
+        return ["data=synthetic"]
     if not Path(value).is_dir():
         raise UserError(f"--source {name}={value}: not a folder of .bvh files (or 'synthetic')")
-    return f"{{name: {name}, source: bvh, root: '{Path(value).resolve()}', weight: 1.0}}"
+    return ["data=bvh", f"data.root={Path(value).resolve()}"]
 
 
 def _concat(parts: list[Any]) -> Any:
@@ -64,17 +67,22 @@ def _concat(parts: list[Any]) -> Any:
                         fps=parts[0].fps, weights=np.concatenate([p.weights for p in parts]))
 
 
-def datamodule(window: int, sources: list[tuple[str, str]], overrides: list[str]) -> tuple[Any, int]:
-    """The ``data=mix`` data module of all sources at ``window`` frames, and the config's seed."""
+_MODULES: dict[tuple, Any] = {}
+
+
+def datamodule(window: int, name: str, value: str, overrides: list[str]) -> tuple[Any, int]:
+    """The data module of one source at ``window`` frames (prepared once per run), and the config's seed."""
     import hydra
 
     from glamr.config import compose
 
-    members = ", ".join(_member(n, v) for n, v in sources)
-    cfg = compose("train", ["data=mix", f"data.window={window}", f"data.sources=[{members}]", *overrides])
-    dm = hydra.utils.instantiate(cfg.data, _recursive_=False)
-    dm.setup()
-    return dm, int(cfg.seed)
+    key = (window, name, value)
+    if key not in _MODULES:
+        cfg = compose("train", [*_source_overrides(name, value), f"data.window={window}", *overrides])
+        dm = hydra.utils.instantiate(cfg.data, _recursive_=False)
+        dm.setup()
+        _MODULES[key] = dm, int(cfg.seed)
+    return _MODULES[key]
 
 
 def score(kind: str, path: str, sources: list[tuple[str, str]], every_clip: set[str], overrides: list[str]
@@ -82,7 +90,6 @@ def score(kind: str, path: str, sources: list[tuple[str, str]], every_clip: set[
     """``{source: {metric: value}}`` of one checkpoint (``test/...`` metrics of its test step)."""
     import lightning as L
 
-    from glamr.data.mix import subset_by_source
     from glamr.models.infiller import InfillerModule
     from glamr.models.traj_pred import TrajPredModule
     from glamr.utils.checkpoint import safe_loading
@@ -91,21 +98,18 @@ def score(kind: str, path: str, sources: list[tuple[str, str]], every_clip: set[
     tame_lightning_logging()
     cls = InfillerModule if kind == "infiller" else TrajPredModule
     model = cls.from_checkpoint(path, key=f"--{kind.replace('_', '-')}")
-    dm, seed = datamodule(int(model.hparams.window), sources, overrides)
     trainer = L.Trainer(accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
                         enable_progress_bar=False, enable_model_summary=False)
     out: dict[str, dict[str, float]] = {}
-    full = dm.splits["test"]
-    for name, _ in sources:
+    for name, value in sources:
+        dm, seed = datamodule(int(model.hparams.window), name, value, overrides)
+        full = dm.splits["test"]
         if name in every_clip:  # every clip of the source: its train, val and test sequences
-            dm.splits["test"] = _concat([subset_by_source(dm.splits[s], name) for s in ("train", "val", "test")])
-            dm.test_source = None
-        else:
-            dm.test_source = name
+            dm.splits["test"] = _concat([dm.splits[s] for s in ("train", "val", "test")])
         try:
             windows = len(dm.dataset("test"))
             L.seed_everything(seed, workers=True, verbose=False)  # as train.py before its test
-            with safe_loading():
+            with safe_loading(), contextlib.redirect_stdout(io.StringIO()):  # the test step's own tables
                 rows = trainer.test(model=model, datamodule=dm, verbose=False)
         finally:
             dm.splits["test"] = full
