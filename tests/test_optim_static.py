@@ -70,6 +70,9 @@ def test_the_window_term_keeps_the_integrated_rotation_on_the_measured_one(chain
     x, cam_rel = _static_camera_standing_person()
     optim = optim_config(compose("optimize", []).optim)
     assert all(st.weights.vo_chain > 0 for st in optim.stages.values())  # on by default
+    # the window term alone: the last stage (the scene's common motion under L_reg + L_vo) also turns the
+    # cameras and is left out in both cases
+    optim = dataclasses.replace(optim, stages={k: st for k, st in optim.stages.items() if "common" not in st.vars})
     if not chain:
         stages = {k: dataclasses.replace(st, weights=dataclasses.replace(st.weights, vo_chain=0.0))
                   for k, st in optim.stages.items()}
