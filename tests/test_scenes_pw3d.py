@@ -20,6 +20,12 @@ from test_scenes_synthetic import walk_motion
 B = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
 
 
+# the reference scene: clean estimates over the whole motion, visible by 3DPW's rule (in the image; no size or
+# border margin, which the 3DPW loader does not apply)
+SYN = ["estimator@dataset.estimator=clean", "dataset.track_span=scene", "results=x", "dataset.min_height_px=0",
+       "dataset.border_margin_px=0"]
+
+
 def _write_3dpw(root, cfg, name="downtown_test_00"):
     body = SkeletonBodyModel()
     sc = generate_scene([walk_motion(120, 1), walk_motion(120, 2)], name, cfg.dataset, body,
@@ -50,7 +56,7 @@ def _write_3dpw(root, cfg, name="downtown_test_00"):
 
 
 def test_3dpw_loader(cfg_factory, tmp_path):
-    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "dataset.track_span=scene", "results=x"])
+    syn = cfg_factory("evaluate", SYN)
     ref = _write_3dpw(tmp_path / "3dpw", syn)
     cfg = cfg_factory("evaluate", ["dataset=3dpw", f"dataset.root={tmp_path}/3dpw", "results=x",
                                    "estimator@dataset.estimator=clean", "dataset.image_size=[1280,720]"])
@@ -124,7 +130,7 @@ def _write_hybrik_res(path, ref, person, K, first, camsys=True):
 
 @pytest.mark.parametrize("camsys", [True, False])
 def test_3dpw_with_hybrik_res_pk_files(cfg_factory, tmp_path, camsys):
-    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "dataset.track_span=scene", "results=x"])
+    syn = cfg_factory("evaluate", SYN)
     ref = _write_3dpw(tmp_path / "3dpw", syn)
     K = ref.K.astype(np.float64)
     seen = [_write_hybrik_res(tmp_path / "est" / "downtown_test_00" / f"person{i}" / "res.pk", ref, i, K,
@@ -153,7 +159,7 @@ def test_3dpw_simulated_estimates_are_flagged(cfg_factory, tmp_path, caplog):
     from glamr.eval.report import evaluate_results, write_report
     from glamr.eval.results import result_from_scene, save_result
 
-    syn = cfg_factory("evaluate", ["estimator@dataset.estimator=clean", "dataset.track_span=scene", "results=x"])
+    syn = cfg_factory("evaluate", SYN)
     _write_3dpw(tmp_path / "3dpw", syn)
     cfg = cfg_factory("evaluate", ["dataset=3dpw", f"dataset.root={tmp_path}/3dpw", "results=x",
                                    "dataset.image_size=[1280,720]"])

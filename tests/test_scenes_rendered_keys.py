@@ -181,3 +181,28 @@ def test_front_end_report_gathers_the_focal_estimates(tmp_path):
                             "true_fov_deg_median": 60.0, "focal_ratio_median": 1.0, "focal_ratio_range": [0.8, 1.2],
                             "used": False}
     assert rep["camera_motion_path_ratio"] == 2.0
+
+
+@pytest.mark.parametrize("key,value", [("dataset.min_height_px", 100.0), ("dataset.border_margin_px", 16.0),
+                                       ("dataset.camera.person_range", None), ("dataset.seed", 7)])
+def test_the_video_cache_key_follows_the_scene_settings(tmp_path, key, value):
+    # settings that change the generated people or camera paths must not reuse another split's videos
+    from glamr.scenes.rendered import render_key
+
+    def key_of(*extra):
+        cfg = compose("optimize", ["dataset=rendered", *extra], output_dir=tmp_path)
+        return render_key(cfg.dataset, cfg.body, cfg.get("data"))
+
+    base = key_of()
+    assert key_of() == base
+    assert key_of(f"{key}={'null' if value is None else value}") != base
+
+
+def test_the_video_cache_key_follows_the_generator_version(tmp_path, monkeypatch):
+    import glamr.scenes.datasets as datasets
+    from glamr.scenes.rendered import render_key
+
+    cfg = compose("optimize", ["dataset=rendered"], output_dir=tmp_path)
+    base = render_key(cfg.dataset, cfg.body, cfg.get("data"))
+    monkeypatch.setattr(datasets, "GENERATOR_VERSION", datasets.GENERATOR_VERSION + 1)
+    assert render_key(cfg.dataset, cfg.body, cfg.get("data")) != base

@@ -52,7 +52,8 @@ RENDER_VERSION = 1
 #: keys of the dataset config that change the pixels (the render cache key covers only these; sequence i
 #: depends on (seed, i) alone, so a larger num_sequences reuses the videos already rendered)
 _RENDER_KEYS = ("split", "seconds", "people", "seed", "fps", "image_size", "fov_deg",
-                "min_distance", "spread", "min_box_inside", "min_visible_fraction", "camera", "render")
+                "min_distance", "spread", "min_box_inside", "min_visible_fraction", "min_height_px",
+                "border_margin_px", "camera", "render")
 
 
 def person_colors(rng: np.random.Generator) -> np.ndarray:
@@ -213,9 +214,12 @@ def _render_timing(video: Path) -> dict[str, Any]:
 
 
 def render_key(cfg: Any, body_cfg: Any, data_cfg: Any) -> str:
+    """The cache key of a split's videos: the scene settings, body, motion source, renderer and generator versions."""
+    from .datasets import GENERATOR_VERSION  # the scenes' people and camera paths come from that generator
+
     d = {k: _plain(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k] for k in _RENDER_KEYS if k in cfg}
-    blob = json.dumps({"dataset": d, "body": _plain(body_cfg), "data": _plain(data_cfg), "render": RENDER_VERSION},
-                      sort_keys=True, default=str)
+    blob = json.dumps({"dataset": d, "body": _plain(body_cfg), "data": _plain(data_cfg), "render": RENDER_VERSION,
+                       "generator": GENERATOR_VERSION}, sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
