@@ -221,6 +221,8 @@ def test_optimize_on_rendered_writes_the_front_end_report(tmp_path, tiny_ckpts):
     assert fe == summary["front_end"] and fe["sequences"] == 1
     ratio = fe["scale"]["cam_only"]["person_path_ratio"]
     assert ratio is None or 0.0 < ratio < 10.0
+    scale = fe["scale"]["cam_only"]["world_scale"]
+    assert (scale is None) == (ratio is None) and (scale is None or 0.0 < scale < 10.0)
     assert "| cam_only |" in (tmp_path / "results" / "front_end.md").read_text()
     assert 0.0 < fe["scale"]["cam_only"]["gt_foot_height_m"] < 0.2  # the truth's toes are on the ground
     assert np.isfinite(fe["scale"]["cam_only"]["foot_height_m"])

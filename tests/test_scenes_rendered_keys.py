@@ -151,13 +151,29 @@ def test_front_end_report_rows_focal_and_foot_height():
           "depth_error_m_median": 0.3, "depth_ratio_median": 1.1, "camera_motion_path_ratio": 1.2,
           "focal": {"sequences_estimated": 2, "sequences": 3, "fov_deg_median": 52.0, "true_fov_deg_median": 60.0,
                     "focal_ratio_median": 1.17, "focal_ratio_range": [1.1, 1.25], "used": False},
-          "scale": {"glamr": {"person_path_ratio": 1.5, "camera_path_ratio": 1.2, "foot_height_m": -0.04,
-                              "gt_foot_height_m": 0.03}}}
+          "scale": {"glamr": {"person_path_ratio": 1.5, "world_scale": 1.3, "camera_path_ratio": 1.2,
+                              "foot_height_m": -0.04, "gt_foot_height_m": 0.03}}}
     md = front_end_markdown(fe)
     assert ("| focal estimate: fov (deg) est / true | 52.0 / 60.0 (median of 2 of 3 sequences; the render's K "
             "used) |") in md
     assert "| focal estimate: scale error est / true focal (depths and world scale) | 1.17 (1.10 - 1.25) |" in md
-    assert "| glamr | 1.50 | 1.20 | -0.04 | 0.03 |" in md and "foot height (m)" in md
+    assert "| glamr | 1.30 | 1.50 | 1.20 | -0.04 | 0.03 |" in md and "foot height (m)" in md
+
+
+def test_world_scale_is_the_similarity_scale_and_ignores_jitter():
+    from glamr.scenes.front_end import _path, _world_scale
+
+    t = np.linspace(0.0, 1.0, 90)
+    gt = np.stack([4.0 * t, 1.5 * np.sin(3.0 * t), np.full_like(t, 0.9)], -1)  # a 4 m curved walk
+    c, s = np.cos(0.7), np.sin(0.7)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    est = 1.6 * gt @ R.T + np.array([3.0, -2.0, 0.1])  # the same walk in a world 1.6x too large, turned, moved
+    assert abs(_world_scale(est, gt) - 1.6) < 1e-6
+    jitter = np.random.default_rng(0).normal(0.0, 0.03, est.shape)  # 3 cm per frame: the path 1.6x longer still
+    assert abs(_world_scale(est + jitter, gt) - 1.6) < 0.05
+    assert _path(est + jitter) / _path(gt) > 2.0
+    est[:5] = np.nan  # frames without an estimate are left out
+    assert abs(_world_scale(est, gt) - 1.6) < 1e-6
 
 
 def test_front_end_report_gathers_the_focal_estimates(tmp_path):

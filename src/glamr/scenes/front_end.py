@@ -21,6 +21,7 @@ import torch
 
 from ..body.joints import JOINT_INDEX
 from ..config import to_plain as _plain
+from ..geometry.alignment import similarity_transform
 from .record import SceneRecord
 
 __all__ = ["associate", "video_scene", "front_end_numbers", "focal_numbers", "front_end_report", "front_end_markdown"]
@@ -216,6 +217,18 @@ def _path(x: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(x, axis=0), axis=-1).sum()) if len(x) > 1 else float("nan")
 
 
+def _world_scale(est: np.ndarray, gt: np.ndarray) -> float:
+    """The recovered world's scale against the truth from one person's root path: ``1 / s`` of the similarity
+    ``s R x + t`` that best maps the estimated root positions ``(T, 3)`` onto the true ones (frames where both
+    are finite). Unlike a path-length ratio, frame-to-frame jitter does not inflate it."""
+    ok = np.isfinite(est).all(-1) & np.isfinite(gt).all(-1)
+    if ok.sum() < 3:
+        return float("nan")
+    _, _, s = similarity_transform(torch.as_tensor(est[ok], dtype=torch.float64),
+                                   torch.as_tensor(gt[ok], dtype=torch.float64))
+    return float(1.0 / max(float(s), 1e-9))
+
+
 #: the toe joints (left_foot, right_foot) whose lower one stands on the ground
 _TOES = tuple(JOINT_INDEX[n] for n in ("left_foot", "right_foot"))
 
@@ -254,7 +267,7 @@ def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list
                         if est else None, "used": any(x.get("used") for x in foc)}
     scale: dict[str, Any] = {}
     for m in methods:
-        person_r, cam_r, foot, foot_gt = [], [], [], []
+        person_r, person_s, cam_r, foot, foot_gt = [], [], [], [], []
         for sc in scenes:
             f = Path(results_dir) / m / f"{sc.name}.npz"
             if not f.is_file():
@@ -265,6 +278,8 @@ def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list
                 est_len = _path(np.asarray(r.joints[i])[np.asarray(p.frames), 0])
                 if gt_len > 0.5 and np.isfinite(est_len):
                     person_r.append(est_len / gt_len)
+                    person_s.append(_world_scale(np.asarray(r.joints[i])[np.asarray(p.frames), 0],
+                                                 np.asarray(p.gt_joints)[:, 0]))
                 seen = np.asarray(p.frames)[np.asarray(p.vis, bool)]
                 z = np.asarray(r.joints[i])[seen][:, list(_TOES), 2].min(-1)
                 foot += z[np.isfinite(z)].tolist()
@@ -274,7 +289,9 @@ def front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list
                 g = _path(c(np.asarray(sc.gt_T_w2c, np.float64)))
                 if g > 0.5:
                     cam_r.append(_path(c(np.asarray(r.T_w2c, np.float64))) / g)
+        person_s = [x for x in person_s if np.isfinite(x)]
         scale[m] = {"person_path_ratio": float(np.median(person_r)) if person_r else None,
+                    "world_scale": float(np.median(person_s)) if person_s else None,
                     "camera_path_ratio": float(np.median(cam_r)) if cam_r else None,
                     # the lower toe joint's height in the result's world (z up, ground z = 0) and in the truth
                     "foot_height_m": float(np.median(foot)) if foot else None,
@@ -307,10 +324,13 @@ def front_end_markdown(rep: dict[str, Any]) -> str:
                      ("focal estimate: scale error est / true focal (depths and world scale)",
                       f"{fmt(foc['focal_ratio_median'])}" + (f" ({fmt(rng[0])} - {fmt(rng[1])})" if rng else ""))]
         lines += ["| front end | value |", "|---|---|", *[f"| {k} | {v} |" for k, v in rows], ""]
-    lines += ["| method | person path / gt | camera path / gt | foot height (m) | gt foot height (m) |",
-              "|---|---|---|---|---|"]
-    lines += [f"| {m} | {fmt(v['person_path_ratio'])} | {fmt(v['camera_path_ratio'])} | {fmt(v['foot_height_m'])} "
-              f"| {fmt(v['gt_foot_height_m'])} |" for m, v in rep["scale"].items()]
-    lines += ["", "Foot height: the median height of the lower toe joint on visible frames above the ground "
-              "(z = 0) in the method's world and in the truth."]
+    lines += ["| method | world scale est / gt | person path / gt | camera path / gt | foot height (m) "
+              "| gt foot height (m) |", "|---|---|---|---|---|---|"]
+    lines += [f"| {m} | {fmt(v.get('world_scale'))} | {fmt(v['person_path_ratio'])} | {fmt(v['camera_path_ratio'])} "
+              f"| {fmt(v['foot_height_m'])} | {fmt(v['gt_foot_height_m'])} |" for m, v in rep["scale"].items()]
+    lines += ["", "World scale: the median over people of 1 / s, s the scale of the similarity that best maps the "
+              "person's estimated root path onto the true one (1: metric scale right). Path ratios: root and "
+              "camera-centre path lengths (sums of per-frame steps; frame-to-frame jitter lengthens them). Foot "
+              "height: the median height of the lower toe joint on visible frames above the ground (z = 0) in "
+              "the method's world and in the truth."]
     return "\n".join(lines) + "\n"
