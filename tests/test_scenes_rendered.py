@@ -227,6 +227,14 @@ def test_optimize_on_rendered_writes_the_front_end_report(tmp_path, tiny_ckpts):
     assert 0.0 < fe["scale"]["cam_only"]["gt_foot_height_m"] < 0.2  # the truth's toes are on the ground
     assert np.isfinite(fe["scale"]["cam_only"]["foot_height_m"])
     assert summary["report"]["methods"]["cam_only"]["summary"]["G-MPJPE"] is not None
+    # evaluate.py on the same results writes the same front-end report where it writes the metrics
+    from glamr.evaluate import evaluate
+
+    ev = compose("evaluate", [*TINY, "dataset.front_end=simulated", "dataset.render.occluders=0",
+                              f"results={tmp_path}/results", f"output={tmp_path}/again"], output_dir=tmp_path)
+    report = evaluate(ev)
+    assert json.loads((tmp_path / "again" / "front_end.json").read_text()) == fe == report["front_end"]
+    assert (tmp_path / "again" / "front_end.md").read_text() == (tmp_path / "results" / "front_end.md").read_text()
 
 
 def test_render_settings_through_the_config(tmp_path):

@@ -48,6 +48,11 @@ def evaluate(cfg: DictConfig) -> dict:
         md, js = write_report(report, out, title=f"Evaluation on {cfg.dataset.name}")
     log.info("wrote %s and %s", md, js)
     print(md.read_text())
+    if str(cfg.dataset.name) == "rendered":  # the video front end's own numbers and each method's world scale
+        from .scenes.front_end import write_front_end_report
+
+        with output_key(key):
+            report["front_end"] = write_front_end_report(scenes, results, list(report["methods"]), out)
     return report
 
 

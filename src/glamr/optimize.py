@@ -165,14 +165,10 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
         print(f"metrics: {md}")
         summary["report"] = report
     if cfg.evaluate and n == 1 and str(cfg.dataset.name) == "rendered":  # the video front end's own numbers
-        from .scenes.front_end import front_end_markdown, front_end_report
+        from .scenes.front_end import write_front_end_report
 
-        fe = front_end_report(scenes, results_dir, list(methods))
         with output_key("results_dir"):
-            write_json_atomic(results_dir / "front_end.json", fe)
-            write_text_atomic(results_dir / "front_end.md", front_end_markdown(fe))
-        print(front_end_markdown(fe))
-        summary["front_end"] = fe
+            summary["front_end"] = write_front_end_report(scenes, results_dir, list(methods))
     return summary
 
 

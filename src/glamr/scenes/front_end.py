@@ -24,7 +24,8 @@ from ..config import to_plain as _plain
 from ..geometry.alignment import similarity_transform
 from .record import SceneRecord
 
-__all__ = ["associate", "video_scene", "front_end_numbers", "focal_numbers", "front_end_report", "front_end_markdown"]
+__all__ = ["associate", "video_scene", "front_end_numbers", "focal_numbers", "front_end_report", "front_end_markdown",
+           "write_front_end_report"]
 
 log = logging.getLogger(__name__)
 
@@ -334,3 +335,18 @@ def front_end_markdown(rep: dict[str, Any]) -> str:
               "height: the median height of the lower toe joint on visible frames above the ground (z = 0) in "
               "the method's world and in the truth."]
     return "\n".join(lines) + "\n"
+
+
+def write_front_end_report(scenes: list[SceneRecord], results_dir: Path, methods: list[str],
+                           out_dir: Path | None = None) -> dict[str, Any]:
+    """:func:`front_end_report` of the methods' results in ``results_dir``, written atomically as
+    ``front_end.json`` and ``front_end.md`` into ``out_dir`` (default: ``results_dir``) and printed."""
+    from ..utils.io import write_json_atomic, write_text_atomic
+
+    out = Path(out_dir) if out_dir is not None else Path(results_dir)
+    fe = front_end_report(scenes, Path(results_dir), list(methods))
+    write_json_atomic(out / "front_end.json", fe)
+    md = front_end_markdown(fe)
+    write_text_atomic(out / "front_end.md", md)
+    print(md)
+    return fe
