@@ -169,9 +169,10 @@ def test_world_scale_is_the_similarity_scale_and_ignores_jitter():
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     est = 1.6 * gt @ R.T + np.array([3.0, -2.0, 0.1])  # the same walk in a world 1.6x too large, turned, moved
     assert abs(_world_scale(est, gt) - 1.6) < 1e-6
-    jitter = np.random.default_rng(0).normal(0.0, 0.03, est.shape)  # 3 cm per frame: the path 1.6x longer still
-    assert abs(_world_scale(est + jitter, gt) - 1.6) < 0.05
-    assert _path(est + jitter) / _path(gt) > 2.0
+    # 0.3 m of per-frame noise (a monocular depth error): the path more than 3x longer, the scale unbiased
+    jitter = np.random.default_rng(0).normal(0.0, 0.3, est.shape)
+    assert abs(_world_scale(est + jitter, gt) - 1.6) < 0.1
+    assert _path(est + jitter) / _path(gt) > 3.0 * 1.6
     est[:5] = np.nan  # frames without an estimate are left out
     assert abs(_world_scale(est, gt) - 1.6) < 1e-6
 

@@ -219,15 +219,16 @@ def _path(x: np.ndarray) -> float:
 
 
 def _world_scale(est: np.ndarray, gt: np.ndarray) -> float:
-    """The recovered world's scale against the truth from one person's root path: ``1 / s`` of the similarity
-    ``s R x + t`` that best maps the estimated root positions ``(T, 3)`` onto the true ones (frames where both
-    are finite). Unlike a path-length ratio, frame-to-frame jitter does not inflate it."""
+    """The recovered world's scale against the truth from one person's root path: the scale ``s`` of the
+    similarity ``s R x + t`` that best maps the true root positions ``(T, 3)`` onto the estimated ones (frames
+    where both are finite; 1: metric scale right). Fitted in this direction, zero-mean noise on the estimate
+    (frame-to-frame jitter, per-frame depth errors) does not bias it, unlike a path-length ratio."""
     ok = np.isfinite(est).all(-1) & np.isfinite(gt).all(-1)
     if ok.sum() < 3:
         return float("nan")
-    _, _, s = similarity_transform(torch.as_tensor(est[ok], dtype=torch.float64),
-                                   torch.as_tensor(gt[ok], dtype=torch.float64))
-    return float(1.0 / max(float(s), 1e-9))
+    _, _, s = similarity_transform(torch.as_tensor(gt[ok], dtype=torch.float64),
+                                   torch.as_tensor(est[ok], dtype=torch.float64))
+    return float(s)
 
 
 #: the toe joints (left_foot, right_foot) whose lower one stands on the ground
@@ -329,8 +330,8 @@ def front_end_markdown(rep: dict[str, Any]) -> str:
               "| gt foot height (m) |", "|---|---|---|---|---|---|"]
     lines += [f"| {m} | {fmt(v.get('world_scale'))} | {fmt(v['person_path_ratio'])} | {fmt(v['camera_path_ratio'])} "
               f"| {fmt(v['foot_height_m'])} | {fmt(v['gt_foot_height_m'])} |" for m, v in rep["scale"].items()]
-    lines += ["", "World scale: the median over people of 1 / s, s the scale of the similarity that best maps the "
-              "person's estimated root path onto the true one (1: metric scale right). Path ratios: root and "
+    lines += ["", "World scale: the median over people of the scale of the similarity that best maps the person's "
+              "true root path onto the estimated one (1: metric scale right; per-frame noise does not bias it). Path ratios: root and "
               "camera-centre path lengths (sums of per-frame steps; frame-to-frame jitter lengthens them). Foot "
               "height: the median height of the lower toe joint on visible frames above the ground (z = 0) in "
               "the method's world and in the truth."]
