@@ -392,7 +392,7 @@ def test_measured_camera_motion_moves_a_lone_person_off_a_wrong_prediction(measu
         cam_rel = invert(w["T_c2w"][1:]) @ w["T_c2w"][:-1]
         cam_rel_w = torch.ones(F - 1)
         T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, 0)
-        pad = dict(c_R=w["c_R"], c_pelvis=w["c_pelvis"], j0=torch.zeros(1, 3), vis=vis, psi=psi_hat)
+        pad = dict(c_R=w["c_R"], c_pelvis=w["c_pelvis"], j0=torch.zeros(1, 3), vis=vis, exists=vis, psi=psi_hat)
         psi_init = observed_psi(pad, T_c2w)
     x = FitInputs(K=w["K"], exists=vis, vis=vis, psi_hat=psi_hat, body_joints=w["bj"], j0=torch.zeros(1, 3),
                   kp2d=w["kp"], est_c_pelvis=w["c_pelvis"], est_c_R=w["c_R"], T_c2w_init=T_c2w,
@@ -473,3 +473,44 @@ def test_optimize_from_python_with_the_composed_config_is_the_cli_result(tmp_pat
     for key in ("joints", "trans", "root_orient", "body_pose", "betas", "T_w2c"):
         assert np.array_equal(getattr(res, key), getattr(cli, key), equal_nan=True), key
     assert len(cli.meta["losses"]["main"]["total"]) == 50  # optim=fast: the CLI ran the fit
+
+
+def test_the_observed_start_sits_on_the_observations_and_bridges_gaps():
+    """observed_psi: a track that starts at frame 3, whose prior is placed 2 m and 30 degrees off the
+    observations, with a gap (frames 20-29) and an unseen tail: on visible frames the start is the
+    observation (the first frame's placement included); across the gap and the tail the prior's motion
+    continues from the observed ends without a jump."""
+    from glamr.geometry import aa_to_matrix, ego_to_global, global_to_ego, make_transform, rot_z
+    from glamr.optim.initialise import observed_psi
+
+    F, lo = 50, 3
+    t = torch.arange(F - lo, dtype=torch.float32)
+    walk = torch.stack([0.03 * t, 0.01 * t, torch.full_like(t, 0.9)], -1)  # 1.0 m/s, a slight curve
+    R_true = rot_z(0.002 * t) @ aa_to_matrix(torch.tensor([0.05, 0.0, 0.0])).expand(F - lo, 3, 3)
+    off = rot_z(torch.tensor(math.radians(30.0)))
+    prior_trans = walk @ off.T + torch.tensor([2.0, -1.0, 0.0])
+    prior_R = off @ R_true
+    psi = torch.zeros(1, F, 10)
+    psi[..., 4], psi[..., 7] = 1.0, 1.0
+    psi[0, lo:] = global_to_ego(prior_trans, prior_R)
+    exists = torch.zeros(1, F, dtype=torch.bool)
+    exists[0, lo:] = True
+    vis = exists.clone()
+    vis[0, 20:30] = False
+    vis[0, 40:] = False
+    T_c2w = make_transform(torch.eye(3), torch.tensor([0.0, -5.0, 1.5])).expand(F, 4, 4).clone()
+    T_w2c = torch.linalg.inv(T_c2w)
+    full_trans = torch.zeros(F, 3)
+    full_R = torch.eye(3).expand(F, 3, 3).clone()
+    full_trans[lo:], full_R[lo:] = walk, R_true
+    c_pelvis = (T_w2c[:, :3, :3] @ full_trans[..., None]).squeeze(-1) + T_w2c[:, :3, 3]
+    c_R = T_w2c[:, :3, :3] @ full_R
+    x = dict(c_R=c_R[None], c_pelvis=c_pelvis[None], j0=torch.zeros(1, 3), vis=vis, exists=exists, psi=psi)
+    trans, R = ego_to_global(observed_psi(x, T_c2w))
+    v = vis[0]
+    assert torch.allclose(trans[0, v], full_trans[v], atol=1e-4)  # visible frames: on the observations
+    assert torch.allclose(R[0, v], full_R[v], atol=1e-4)
+    steps = (trans[0, lo + 1:, :2] - trans[0, lo:-1, :2]).norm(dim=-1)
+    assert steps.max() < 0.04  # no jump anywhere: the gap and the tail continue the 3.2 cm/frame walk
+    assert torch.allclose(trans[0, 20:30], full_trans[20:30], atol=1e-3)  # the prior's motion = the truth's here
+    assert torch.allclose(trans[0, 40:], full_trans[40:], atol=1e-3)

@@ -14,6 +14,9 @@ import torch
 from ..config.optim import MethodConfig, OptimConfig
 from ..geometry import (
     compose,
+    heading_angle,
+    rot_z,
+    wrap_angle,
     ego_to_global,
     global_to_ego,
     interpolate_linear,
@@ -112,21 +115,65 @@ def _padded_psi(b: SceneBatch, psi_list: list[torch.Tensor]) -> torch.Tensor:
 def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Tensor:
     """Egocentric trajectories ``(P, F, 10)`` that follow the people as the cameras ``T_c2w`` see them.
 
-    ``x`` holds ``c_R``, ``c_pelvis``, ``j0``, ``vis`` and the prior ``psi`` (``(P, F, ...)``). On a visible
-    frame whose previous frame is visible too, the step (and the height and tilt) is the one of the
-    camera-frame estimate placed by that frame's camera; elsewhere (the first frame, gaps, the frame after a
-    gap) it is the prior's. The starting point when the cameras come from measured motion: the predictor's
-    trajectory can be metres and tens of degrees off those cameras, further than the trajectory offsets
-    move in a few hundred steps.
+    ``x`` holds ``c_R``, ``c_pelvis``, ``j0``, ``vis``, ``exists`` (the track spans) and the prior ``psi``
+    (``(P, F, ...)``, zero before a track as ``_padded_psi`` pads it). On a visible frame the
+    root is the camera-frame estimate placed by that frame's camera, the track's first frame included (where
+    the person is and faces in the world); between visible frames, and before the first / after the last, the
+    prior's motion continues from the neighbouring observed frames (ground position and heading; its height
+    and tilt kept), blended linearly across a gap so that the path joins both ends. The starting point when the
+    cameras come from measured motion or are static: the predictor's trajectory can be metres and tens of
+    degrees off those cameras, further than the trajectory offsets move in a few hundred steps, and a track
+    placed off its observations would be pulled back frame by frame (a drift) instead of as a whole.
     """
     P_w = compose(T_c2w[None], pose_matrix(x["c_R"], x["c_pelvis"]))  # (P, F, 4, 4)
-    trans = P_w[..., :3, 3] - x["j0"][:, None]
-    psi_obs = global_to_ego(trans, P_w[..., :3, :3])
+    o_trans = P_w[..., :3, 3] - x["j0"][:, None]
+    o_R = P_w[..., :3, :3]
+    p_trans, p_R = ego_to_global(x["psi"])
     vis = x["vis"]
-    use = vis.clone()
-    use[:, 1:] &= vis[:, :-1]
-    use[:, 0] = False
-    return torch.where(use[..., None], psi_obs, x["psi"])
+    exists = x["exists"] | vis
+    out = x["psi"].clone()
+    for k in range(vis.shape[0]):
+        fr = torch.nonzero(exists[k]).squeeze(-1)
+        seen = torch.nonzero(vis[k]).squeeze(-1)
+        if len(fr) == 0 or len(seen) == 0:
+            continue
+        lo, hi = int(fr[0]), int(fr[-1]) + 1
+        trans, R = p_trans[k, lo:hi].clone(), p_R[k, lo:hi].clone()
+        yaw_p = heading_angle(p_R[k, lo:hi])
+        yaw_o = heading_angle(o_R[k, lo:hi])
+
+        def carry(a: int, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            """The prior's motion over frames ``idx`` (track-relative) moved rigidly onto observed frame ``a``:
+            ground positions (..., 2) and the yaw change to apply."""
+            dyaw = wrap_angle(yaw_o[a] - yaw_p[a])
+            c, s_ = torch.cos(dyaw), torch.sin(dyaw)
+            d = trans[idx, :2] - trans[a, :2]
+            xy = o_trans[k, lo + a, :2] + torch.stack([c * d[:, 0] - s_ * d[:, 1], s_ * d[:, 0] + c * d[:, 1]], -1)
+            return xy, dyaw.expand(len(idx))
+
+        sv = [int(t) - lo for t in seen if lo <= int(t) < hi]
+        new_xy, new_dyaw = trans[:, :2].clone(), torch.zeros(hi - lo)
+        ar = torch.arange(hi - lo)
+        head, tail = ar[: sv[0]], ar[sv[-1] + 1:]
+        if len(head):
+            new_xy[head], new_dyaw[head] = carry(sv[0], head)
+        if len(tail):
+            new_xy[tail], new_dyaw[tail] = carry(sv[-1], tail)
+        for a, b in zip(sv[:-1], sv[1:]):
+            if b - a > 1:
+                idx = ar[a + 1: b]
+                xa, ya = carry(a, idx)
+                xb, yb = carry(b, idx)
+                w = ((idx - a).to(trans.dtype) / (b - a))[:, None]
+                new_xy[idx] = (1 - w) * xa + w * xb
+                new_dyaw[idx] = ya + w[:, 0] * wrap_angle(yb - ya)
+        R = rot_z(new_dyaw) @ R
+        trans = torch.cat([new_xy, trans[:, 2:]], -1)
+        s_idx = torch.as_tensor(sv)
+        trans[s_idx], R[s_idx] = o_trans[k, lo + s_idx], o_R[k, lo + s_idx]
+        # the padding before the track sums to the origin, so the first entry is the absolute placement
+        out[k, lo:hi] = global_to_ego(trans, R)
+    return out
 
 
 def measured_camera_motion(scene: SceneRecord) -> tuple[float, float] | None:
@@ -211,10 +258,10 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         cam_rel_w = torch.as_tensor(scene.cam_rel_w, dtype=torch.float32)
         if method.optimize and not static:  # start from the measured motion, anchored where someone is first seen
             T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
-            psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, psi=psi), T_c2w)
+            psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w)
     if static and method.camera != "static":
         T_c2w = _level_camera_facing(C_static, T_c2w[anchor]).expand(F, 4, 4).clone()
-        psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, psi=psi), T_c2w)
+        psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w)
     return FitInputs(K=torch.as_tensor(scene.K, dtype=torch.float32), exists=b.exists, vis=b.vis, psi_hat=psi,
                      body_joints=b.body_joints, j0=b.j0, kp2d=b.kp2d, est_c_pelvis=b.c_pelvis, est_c_R=b.c_R,
                      T_c2w_init=T_c2w, cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init,
