@@ -171,8 +171,10 @@ def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Te
         trans = torch.cat([new_xy, trans[:, 2:]], -1)
         s_idx = torch.as_tensor(sv)
         trans[s_idx], R[s_idx] = o_trans[k, lo + s_idx], o_R[k, lo + s_idx]
-        # the padding before the track sums to the origin, so the first entry is the absolute placement
-        out[k, lo:hi] = global_to_ego(trans, R)
+        # the padding before the track sums to the origin, so the first entry is the absolute placement; a hole
+        # in the track keeps the padding's zero step, so each entry after it steps from the last existing frame
+        ex = fr - lo
+        out[k, fr] = global_to_ego(trans[ex], R[ex])
     return out
 
 
