@@ -151,7 +151,7 @@ def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Te
             xy = o_trans[k, lo + a, :2] + torch.stack([c * d[:, 0] - s_ * d[:, 1], s_ * d[:, 0] + c * d[:, 1]], -1)
             return xy, dyaw.expand(len(idx))
 
-        sv = [int(t) - lo for t in seen if lo <= int(t) < hi]
+        sv = (seen - lo).tolist()  # visible frames lie inside the span (exists includes vis)
         new_xy, new_dyaw = trans[:, :2].clone(), torch.zeros(hi - lo)
         ar = torch.arange(hi - lo)
         head, tail = ar[: sv[0]], ar[sv[-1] + 1:]
