@@ -143,6 +143,25 @@ def test_a_static_camera_with_two_people_stays_static(tiny_ckpts, camera_motion,
         assert not np.allclose(res.T_w2c, res.T_w2c[:1])
 
 
+def test_the_observed_start_smoothing_keeps_a_per_frame_depth_error_out_of_the_path(tiny_ckpts):
+    """optim.observed_smooth_sigma through the pipeline: the walker's estimated depth off by +-0.2 m from frame
+    to frame; its recovered world path is far less jagged with the default smoothing than without (0)."""
+    def jag(res):
+        x = np.asarray(res.trans[1], np.float64)
+        return float(np.linalg.norm(np.diff(x[np.isfinite(x).all(1)], 2, axis=0), axis=-1).mean())
+
+    out = {}
+    for sigma in (None, 0.0):
+        cfg = _cfg(tiny_ckpts, [] if sigma is None else [f"optim.observed_smooth_sigma={sigma}"])
+        sc = _scene(cfg)
+        p = sc.persons[1]
+        p.est_trans = p.est_trans.copy()
+        p.est_trans[:, 2] += 0.2 * (1 - 2 * (np.arange(len(p.frames)) % 2))
+        out[sigma] = jag(_optimize(cfg, sc)[0])
+    assert optim_config(_cfg(tiny_ckpts).optim).observed_smooth_sigma > 0
+    assert out[None] < 0.3 * out[0.0], out
+
+
 def _pan_scene(cfg, deg_per_step=0.0, m_per_step=0.0, F=60):
     """A scene record whose measured steps pan by ``deg_per_step`` and move sideways by ``m_per_step``."""
     from static_scenes import static_two_people

@@ -514,3 +514,36 @@ def test_the_observed_start_sits_on_the_observations_and_bridges_gaps():
     assert steps.max() < 0.04  # no jump anywhere: the gap and the tail continue the 3.2 cm/frame walk
     assert torch.allclose(trans[0, 20:30], full_trans[20:30], atol=1e-3)  # the prior's motion = the truth's here
     assert torch.allclose(trans[0, 40:], full_trans[40:], atol=1e-3)
+
+
+def test_the_observed_start_smooths_the_per_frame_depth_error_away():
+    """observed_psi with optim.observed_smooth_sigma: a walker seen with a ±0.3 m depth error alternating
+    from frame to frame (what a per-frame estimate's depth does to the world path) starts on the noisy
+    observations without smoothing and within a few cm of the true path with it; frames that are not visible
+    neither feed nor lose the smoothing (the gap is still bridged without a jump)."""
+    from glamr.geometry import ego_to_global, global_to_ego, make_transform
+    from glamr.optim.initialise import observed_psi
+
+    F = 90
+    t = torch.arange(F, dtype=torch.float32)
+    walk = torch.stack([0.04 * t, torch.zeros_like(t), torch.full_like(t, 0.9)], -1)  # 1.2 m/s along x
+    psi = global_to_ego(walk, torch.eye(3).expand(F, 3, 3))[None]
+    exists = torch.ones(1, F, dtype=torch.bool)
+    vis = exists.clone()
+    vis[0, 40:55] = False
+    # the camera 6 m away looks along world +y (its optical axis, camera z): depth error moves along y
+    R_c2w = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    T_c2w = make_transform(R_c2w, torch.tensor([2.0, -6.0, 1.0])).expand(F, 4, 4).clone()
+    T_w2c = torch.linalg.inv(T_c2w)
+    c_pelvis = (T_w2c[:, :3, :3] @ walk[..., None]).squeeze(-1) + T_w2c[:, :3, 3]
+    c_pelvis[:, 2] += 0.3 * (1 - 2 * (t % 2))  # +-0.3 m along the optical axis, alternating
+    c_R = T_w2c[:, :3, :3].clone()
+    x = dict(c_R=c_R[None], c_pelvis=c_pelvis[None], j0=torch.zeros(1, 3), vis=vis, exists=exists, psi=psi)
+    v = vis[0]
+    raw, _ = ego_to_global(observed_psi(x, T_c2w))
+    assert torch.allclose((raw[0, v] - walk[v])[:, 1].abs(), torch.full((int(v.sum()),), 0.3), atol=1e-4)
+    smooth, _ = ego_to_global(observed_psi(x, T_c2w, sigma=8.0))
+    err = (smooth[0, v] - walk[v]).norm(dim=-1)
+    assert float(err.max()) < 0.06 and float(err.mean()) < 0.03
+    steps = (smooth[0, 1:, :2] - smooth[0, :-1, :2]).norm(dim=-1)
+    assert float(steps.max()) < 0.06  # across the gap too: no jump

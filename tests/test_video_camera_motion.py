@@ -16,9 +16,12 @@ K = np.array([[FOCAL, 0, W / 2], [0, FOCAL, H / 2], [0, 0, 1.0]])
 BOX = np.array([140.0, 40.0, 180.0, 150.0])
 
 
-def _standing_person(body, F: int) -> PersonTrack:
-    """A person standing 6 m in front of a level camera, feet on the floor 1.5 m below it, in every frame."""
-    ro = np.array([math.pi, 0.0, 0.0])  # body y (up) -> camera -y (up)
+def _standing_person(body, F: int, tilt_deg: float = 0.0) -> PersonTrack:
+    """A person standing 6 m in front of a level camera, feet on the floor 1.5 m below it, in every frame;
+    ``tilt_deg``: the fitted body leans that far towards the camera (the floor's normal is taken off by it)."""
+    from scipy.spatial.transform import Rotation
+
+    ro = (Rotation.from_euler("x", tilt_deg, degrees=True) * Rotation.from_rotvec([math.pi, 0.0, 0.0])).as_rotvec()
     with torch.no_grad():
         j = body(torch.zeros(1, 23, 3), global_orient=torch.as_tensor(ro, dtype=torch.float32)[None]).joints[0]
     toes_y = float(j[[10, 11], 1].max())  # camera y is down: the lowest toe has the largest y
@@ -29,9 +32,9 @@ def _standing_person(body, F: int) -> PersonTrack:
                        est_trans=np.tile(trans, (F, 1)), est_betas=np.zeros(0, np.float32), kp2d=z)
 
 
-def _scene(body, F: int) -> SceneRecord:
+def _scene(body, F: int, tilt_deg: float = 0.0) -> SceneRecord:
     return SceneRecord(name="ground", fps=30.0, image_size=np.array([W, H]), K=K, num_frames=F,
-                       persons=[_standing_person(body, F)]).validate()
+                       persons=[_standing_person(body, F, tilt_deg)]).validate()
 
 
 def _cameras(F: int, step: float = 0.05, yaw_deg: float = 0.5) -> np.ndarray:
@@ -91,6 +94,27 @@ def test_camera_motion_from_a_rendered_floor_is_metric():
     cos = np.clip((np.einsum("tij,tij->t", cm.rel[:, :3, :3], true[:, :3, :3]) - 1) / 2, -1, 1)
     assert np.degrees(np.arccos(cos)).max() < 0.1
     assert cm.path_length == pytest.approx(0.05 * (F - 1), rel=0.06)
+
+
+def test_a_camera_that_only_turns_measures_no_step_with_the_floor_taken_tilted():
+    """A panning camera (1 degree per frame, no translation) over a floor whose normal the people give 6 degrees
+    off: the floor points are lifted at scales that change as the camera turns, which a rigid fit of the lifted
+    points reads as steps along the optical axis; fitted in the image, a rotation explains the flow at any
+    depth, so no step is measured."""
+    body = build_body_model(None)
+    F = 8
+    C = _cameras(F, step=0.0, yaw_deg=1.0)
+    scene = _scene(body, F, tilt_deg=6.0)
+    up, _, _ = ground_plane(scene, body)
+    assert math.degrees(math.acos(abs(float(up[1])))) > 5.0  # the floor is taken tilted
+    cm = estimate_camera_motion(iter(_render(C)), scene, body)
+    assert (cm.weight == 1).all()
+    # a few mm per step, sideways (a small turn and a sideways step look alike on this small image); the
+    # 3D fit of the lifted points measures 3.5 cm per step here
+    assert np.linalg.norm(cm.rel[:, :3, 3], axis=-1).max() < 0.01 and cm.path_length < 0.04
+    true = np.linalg.inv(C[1:]) @ C[:-1]
+    cos = np.clip((np.einsum("tij,tij->t", cm.rel[:, :3, :3], true[:, :3, :3]) - 1) / 2, -1, 1)
+    assert np.degrees(np.arccos(cos)).max() < 0.1
 
 
 def test_a_textureless_floor_measures_nothing():

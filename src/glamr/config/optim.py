@@ -85,6 +85,9 @@ class OptimConfig:
     # R~; the correction fades over this many frames into the gaps (null: off)
     observed_root_fade: Optional[float] = 15.0
     observed_root_sigma: float = 0.0  # frames; Gaussian smoothing of that correction (0: off)
+    # frames; where the fit starts on the observations (measured camera motion, or a static camera), Gaussian
+    # smoothing of the observed root positions over each track's visible frames (0: off)
+    observed_smooth_sigma: float = 20.0
     # frames; the spans of term vo_chain (each the cameras' pose change over that many frames vs the measured
     # steps chained); a span as long as the clip or longer is scored once over the whole clip
     vo_windows: List[int] = field(default_factory=lambda: [4, 16, 64, 256, 1024])
@@ -135,7 +138,7 @@ def optim_config(cfg: Any) -> OptimConfig:
     o = _as_object(cfg, OptimConfig)
     if len(o.psi_weights) != 5 or len(o.psi_step_scale) != 5:
         raise ValueError("optim.psi_weights and optim.psi_step_scale: 5 numbers each, for (dx, dy, z, dphi, eta)")
-    for key in ("pose_smooth_sigma", "root_smooth_sigma", "observed_root_sigma"):
+    for key in ("pose_smooth_sigma", "root_smooth_sigma", "observed_root_sigma", "observed_smooth_sigma"):
         if getattr(o, key) < 0:
             raise ValueError(f"optim.{key}={getattr(o, key)}: a smoothing width in frames must be >= 0 (0: off)")
     if o.observed_root_fade is not None and o.observed_root_fade <= 0:

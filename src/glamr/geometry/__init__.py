@@ -41,6 +41,7 @@ from .temporal import (
     slerp_fill,
     slerp_rotvec,
     smooth_rotations,
+    smooth_visible,
 )
 from .transform import apply, compose, invert, make_transform, omega, split_transform
 

@@ -14,7 +14,7 @@ import torch
 from .rotation import aa_to_quat, quat_to_aa
 
 __all__ = ["nearest_visible", "nearest_visible_index", "fill_nearest", "interpolate_linear", "quat_slerp",
-           "slerp_rotvec", "slerp_fill", "smooth_rotations"]
+           "slerp_rotvec", "slerp_fill", "smooth_rotations", "smooth_visible"]
 
 
 def nearest_visible(vis: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -112,6 +112,49 @@ def slerp_fill(rotvec: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
     return torch.where(vis[..., None, None], rotvec, out)
 
 
+def _gauss_visible(x: torch.Tensor, vis: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Visibility-weighted Gaussian average (``sigma`` frames) of ``x (T, C)`` along time at every frame."""
+    r = int(math.ceil(3 * sigma))
+    k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype) / sigma) ** 2)
+    w = vis.to(x.dtype)
+    T = x.shape[0]
+
+    def conv(y: torch.Tensor) -> torch.Tensor:  # (T, C) along time, zero padding
+        return torch.nn.functional.conv1d(y.T[:, None], k[None, None], padding=r)[:, 0].T[:T]
+
+    return conv(x * w[:, None]) / conv(w[:, None]).clamp(min=1e-9)
+
+
+def smooth_visible(x: torch.Tensor, vis: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Local-linear Gaussian smoothing (``sigma`` frames) of a signal ``(T, ...)`` over its visible frames.
+
+    Each visible frame takes the value at that frame of the straight line fitted by least squares to the
+    visible frames around it, weighted by a Gaussian of ``sigma`` frames: a signal that moves at a steady rate
+    is kept as it is, also at the ends of a track and beside a gap, where a plain weighted mean would lag
+    towards the frames on one side. Where fewer than two visible frames carry weight, the weighted mean.
+    Frames that are not visible neither contribute nor change; ``sigma <= 0`` returns the input.
+    """
+    if sigma <= 0 or x.shape[0] < 2 or not bool(vis.any()):
+        return x
+    T = x.shape[0]
+    y = x.reshape(T, -1).double()
+    r = int(math.ceil(3 * sigma))
+    d = torch.arange(-r, r + 1, dtype=y.dtype)
+    g = torch.exp(-0.5 * (d / sigma) ** 2)
+    w = vis.to(y.dtype)[:, None]
+
+    def conv(z: torch.Tensor, k: torch.Tensor) -> torch.Tensor:  # (T, C): sum_s k[s - t] z[s], zero padding
+        return torch.nn.functional.conv1d(z.T[:, None], k[None, None], padding=r)[:, 0].T[:T]
+
+    s0, s1, s2 = conv(w, g), conv(w, d * g), conv(w, d * d * g)
+    t0, t1 = conv(w * y, g), conv(w * y, d * g)
+    det = s0 * s2 - s1 * s1
+    mean = t0 / s0.clamp(min=1e-12)
+    line = (s2 * t0 - s1 * t1) / det.clamp(min=1e-12)
+    out = torch.where(det > 1e-6 * s0 * s0, line, mean).reshape(x.shape).to(x.dtype)
+    return torch.where(vis.reshape(-1, *([1] * (x.dim() - 1))), out, x)
+
+
 def smooth_rotations(rotvec: torch.Tensor, vis: torch.Tensor, sigma: float) -> torch.Tensor:
     """Gaussian temporal smoothing (``sigma`` frames) of axis-angle rotations ``(T, J, 3)`` over visible frames.
 
@@ -127,17 +170,6 @@ def smooth_rotations(rotvec: torch.Tensor, vis: torch.Tensor, sigma: float) -> t
     sign = torch.where((qv[1:] * qv[:-1]).sum(-1) < 0, -1.0, 1.0).to(q.dtype)
     q = q.clone()
     q[iv] = qv * torch.cat([torch.ones_like(sign[:1]), torch.cumprod(sign, 0)])[..., None]
-    r = int(math.ceil(3 * sigma))
-    k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=q.dtype) / sigma) ** 2)
-    w = vis.to(q.dtype)
-    T = q.shape[0]
-
-    def conv(x: torch.Tensor) -> torch.Tensor:  # (T, C) along time, zero padding
-        y = torch.nn.functional.conv1d(x.T[:, None], k[None, None], padding=r)[:, 0].T
-        return y[:T]
-
-    num = conv((q * w[:, None, None]).reshape(T, -1)).reshape(q.shape)
-    den = conv(w[:, None])[:, :, None]
-    out = num / den.clamp(min=1e-9)
+    out = _gauss_visible(q.reshape(q.shape[0], -1), vis, float(sigma)).reshape(q.shape)
     out = out / out.norm(dim=-1, keepdim=True).clamp(min=1e-12)
     return torch.where(vis[:, None, None], roma.unitquat_to_rotvec(out).to(rotvec.dtype), rotvec)

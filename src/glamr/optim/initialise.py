@@ -26,6 +26,7 @@ from ..geometry import (
     aa_to_matrix,
     rotation_between,
     slerp_fill,
+    smooth_visible,
 )
 from ..scenes.record import SceneRecord
 from .camera_init import chain_cameras, implied_cameras, init_cameras, placement_to_reference, pose_matrix
@@ -112,7 +113,7 @@ def _padded_psi(b: SceneBatch, psi_list: list[torch.Tensor]) -> torch.Tensor:
     return psi
 
 
-def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Tensor:
+def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor, sigma: float = 0.0) -> torch.Tensor:
     """Egocentric trajectories ``(P, F, 10)`` that follow the people as the cameras ``T_c2w`` see them.
 
     ``x`` holds ``c_R``, ``c_pelvis``, ``j0``, ``vis``, ``exists`` (the track spans) and the prior ``psi``
@@ -124,6 +125,8 @@ def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Te
     cameras come from measured motion or are static: the predictor's trajectory can be metres and tens of
     degrees off those cameras, further than the trajectory offsets move in a few hundred steps, and a track
     placed off its observations would be pulled back frame by frame (a drift) instead of as a whole.
+    ``sigma`` (frames): the observed root positions are Gaussian-smoothed over each track's visible frames first
+    (an estimate's per-frame depth error would otherwise zigzag the world path; 0: off).
     """
     P_w = compose(T_c2w[None], pose_matrix(x["c_R"], x["c_pelvis"]))  # (P, F, 4, 4)
     o_trans = P_w[..., :3, 3] - x["j0"][:, None]
@@ -138,6 +141,7 @@ def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor) -> torch.Te
         if len(fr) == 0 or len(seen) == 0:
             continue
         lo, hi = int(fr[0]), int(fr[-1]) + 1
+        o_trans[k] = smooth_visible(o_trans[k], vis[k], sigma)
         trans, R = p_trans[k, lo:hi].clone(), p_R[k, lo:hi].clone()
         yaw_p = heading_angle(p_R[k, lo:hi])
         yaw_o = heading_angle(o_R[k, lo:hi])
@@ -260,10 +264,12 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         cam_rel_w = torch.as_tensor(scene.cam_rel_w, dtype=torch.float32)
         if method.optimize and not static:  # start from the measured motion, anchored where someone is first seen
             T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
-            psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w)
+            psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w,
+                                    optim.observed_smooth_sigma)
     if static and method.camera != "static":
         T_c2w = _level_camera_facing(C_static, T_c2w[anchor]).expand(F, 4, 4).clone()
-        psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w)
+        psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w,
+                                    optim.observed_smooth_sigma)
     return FitInputs(K=torch.as_tensor(scene.K, dtype=torch.float32), exists=b.exists, vis=b.vis, psi_hat=psi,
                      body_joints=b.body_joints, j0=b.j0, kp2d=b.kp2d, est_c_pelvis=b.c_pelvis, est_c_R=b.c_R,
                      T_c2w_init=T_c2w, cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init,

@@ -180,6 +180,32 @@ def _rigid_ransac(A: np.ndarray, B: np.ndarray, rng: np.random.Generator, iters:
     return R1.numpy(), t1.numpy(), best
 
 
+def _refine_in_image(R: np.ndarray, t: np.ndarray, A: np.ndarray, q: np.ndarray, K: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``(R, t)`` refined so that the lifted points ``A (N, 3)`` moved by it project onto their tracked pixels
+    ``q (N, 2)`` in the next frame (robust least squares in pixels).
+
+    The 3D fit of lifted points turns any error of the floor plane into motion: with the floor tilted by a few
+    degrees, a camera that only turns sees its floor points lifted at scales that change as it turns, which the
+    rigid fit reads as a step along the optical axis. In the image a rotation moves every pixel the same way at
+    any depth, so a turning camera's flow is explained with no step whatever the plane.
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        X = A @ Rotation.from_rotvec(x[:3]).as_matrix().T + x[3:]
+        z = np.maximum(X[:, 2], 1e-3)
+        u = X[:, :2] / z[:, None] * np.diag(K)[:2] + K[:2, 2]
+        return (u - q).ravel()
+
+    x0 = np.r_[Rotation.from_matrix(R).as_rotvec(), t]
+    sol = least_squares(residual, x0, loss="soft_l1", f_scale=1.0, max_nfev=50, x_scale="jac")
+    if not np.isfinite(sol.x).all():
+        return R, t
+    return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:]
+
+
 def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, body: BodyModel,
                            cfg: Mapping[str, Any] | None = None, progress: bool = False) -> CameraMotion:
     """Frame-to-frame camera motion of ``scene``'s video from the ground (see the module docstring).
@@ -190,7 +216,8 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
 
     c = _cfg(cfg)
     F = int(scene.num_frames)
-    K_inv = np.linalg.inv(np.asarray(scene.K, np.float64))
+    K = np.asarray(scene.K, np.float64)
+    K_inv = np.linalg.inv(K)
     up, height, _ = ground_plane(scene, body, float(c["foot_height"]), float(c["plane_smooth_frames"]))
     boxes = _boxes_per_frame(scene)
     rng = np.random.default_rng(int(c["seed"]))
@@ -228,6 +255,8 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
                         R, tr, inl = _rigid_ransac(A, B, rng, int(c["ransac_iters"]), float(c["ransac_tol"]))
                         inliers[k] = int(inl.sum())
                         if inl.sum() >= int(c["min_inliers"]):
+                            q1 = p1[ok, 0].astype(np.float64)[good][inl]
+                            R, tr = _refine_in_image(R, tr, A[inl], q1, K)
                             rel[k, :3, :3], rel[k, :3, 3], weight[k] = R, tr, 1.0
                 if bar is not None:
                     bar.update(1)
