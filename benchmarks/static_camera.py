@@ -8,7 +8,7 @@ camera error of any frame against the truth (rotation degrees, camera-centre met
 frame) and the people's world paths (m). ``--mode pan`` films the same people with a panning camera and its
 measured steps (the moving-camera check).
 
-    python benchmarks/static_camera.py --infiller X.ckpt --traj-pred Y.ckpt [--frames 300] [--mode static|pan]
+    python benchmarks/static_camera.py --infiller X.ckpt --traj-pred Y.ckpt [--frames 300] [--mode static|pan] [overrides ...]
 """
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ import argparse
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))  # the scene builder shared with tests/test_optim_static.py
@@ -37,6 +39,7 @@ def main() -> None:
     ap.add_argument("--noise-m", type=float, default=0.001)
     ap.add_argument("--optim", default="default")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("overrides", nargs="*", help="optimize config overrides for every setting, e.g. optim.stages.main.weights.pen=0")
     a = ap.parse_args()
 
     from conftest import compose
@@ -47,7 +50,8 @@ def main() -> None:
     from glamr.optimize import load_network
 
     base = [f"infiller_ckpt={a.infiller}", f"traj_pred_ckpt={a.traj_pred}", "progress=false", f"optim={a.optim}",
-            f"dataset.camera.modes=[{a.mode}]", "dataset.camera.jitter_prob=0", "estimator@dataset.estimator=clean"]
+            f"dataset.camera.modes=[{a.mode}]", "dataset.camera.jitter_prob=0", "estimator@dataset.estimator=clean",
+            *a.overrides]
     cfg = compose("optimize", base)
     body = build_body_model(cfg.body)
     sc = static_two_people(cfg.dataset, body, a.frames, a.seed)
@@ -56,6 +60,14 @@ def main() -> None:
     true_paths = [path_length(p.gt_trans) for p in sc.persons]
     print(f"{a.mode} camera, {a.frames} frames, measured steps: noise {a.noise_deg} deg + bias {a.bias_deg} deg "
           f"per step, {a.noise_m} m; true paths {true_paths[0]:.2f} / {true_paths[1]:.2f} m; optim={a.optim}")
+    # the people's closest approach in the truth: where their bodies overlap, L_pen (a prior that people do not
+    # interpenetrate) pushes them apart, and the standing person's path shows it
+    (p0, p1), common = sc.persons, np.intersect1d(sc.persons[0].frames, sc.persons[1].frames)
+    ja = np.asarray(p0.gt_joints)[np.searchsorted(p0.frames, common)][..., :2]
+    jb = np.asarray(p1.gt_joints)[np.searchsorted(p1.frames, common)][..., :2]
+    gap = np.linalg.norm(ja[:, :, None] - jb[:, None], axis=-1).min(axis=(1, 2))
+    print(f"closest approach of the two people (truth, ground distance between any two joints): {gap.min():.2f} m; "
+          f"{int((gap < 0.25).sum())} of {len(gap)} frames under 0.25 m")
     print(f"{'setting':<9}{'mode':<16}{'measured':>18}{'cam deg':>9}{'cam m':>8}{'stand m':>9}{'walk m':>8}{'s':>6}")
     for name, extra in SETTINGS.items():
         c = compose("optimize", base + extra)
