@@ -85,8 +85,9 @@ class OptimConfig:
     # R~; the correction fades over this many frames into the gaps (null: off)
     observed_root_fade: Optional[float] = 15.0
     observed_root_sigma: float = 0.0  # frames; Gaussian smoothing of that correction (0: off)
-    # frames; where the fit starts on the observations (measured camera motion, or a static camera), Gaussian
-    # smoothing of the observed root positions over each track's visible frames (0: off)
+    # frames; where the fit starts on the observations (measured camera motion, or a static camera), local-linear
+    # Gaussian smoothing of the observed root positions over each track's visible frames (a steady walk is kept
+    # as it is, the per-frame depth error is not; 0: off)
     observed_smooth_sigma: float = 20.0
     # frames; the spans of term vo_chain (each the cameras' pose change over that many frames vs the measured
     # steps chained); a span as long as the clip or longer is scored once over the whole clip

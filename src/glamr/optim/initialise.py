@@ -125,8 +125,9 @@ def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor, sigma: floa
     cameras come from measured motion or are static: the predictor's trajectory can be metres and tens of
     degrees off those cameras, further than the trajectory offsets move in a few hundred steps, and a track
     placed off its observations would be pulled back frame by frame (a drift) instead of as a whole.
-    ``sigma`` (frames): the observed root positions are Gaussian-smoothed over each track's visible frames first
-    (an estimate's per-frame depth error would otherwise zigzag the world path; 0: off).
+    ``sigma`` (frames): the observed root positions are first smoothed over each track's visible frames by a
+    local-linear Gaussian (:func:`glamr.geometry.smooth_visible`; an estimate's per-frame depth error would
+    otherwise zigzag the world path; 0: off).
     """
     P_w = compose(T_c2w[None], pose_matrix(x["c_R"], x["c_pelvis"]))  # (P, F, 4, 4)
     o_trans = P_w[..., :3, 3] - x["j0"][:, None]
