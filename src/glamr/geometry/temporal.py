@@ -112,17 +112,19 @@ def slerp_fill(rotvec: torch.Tensor, vis: torch.Tensor) -> torch.Tensor:
     return torch.where(vis[..., None, None], rotvec, out)
 
 
+def _conv_time(z: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """``sum_s k[s - t] z[s]`` at every frame t of ``z (T, C)`` for an odd kernel centred on its middle entry
+    (zero padding)."""
+    r = (k.shape[0] - 1) // 2
+    return torch.nn.functional.conv1d(z.T[:, None], k[None, None], padding=r)[:, 0].T[: z.shape[0]]
+
+
 def _gauss_visible(x: torch.Tensor, vis: torch.Tensor, sigma: float) -> torch.Tensor:
     """Visibility-weighted Gaussian average (``sigma`` frames) of ``x (T, C)`` along time at every frame."""
     r = int(math.ceil(3 * sigma))
     k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype) / sigma) ** 2)
-    w = vis.to(x.dtype)
-    T = x.shape[0]
-
-    def conv(y: torch.Tensor) -> torch.Tensor:  # (T, C) along time, zero padding
-        return torch.nn.functional.conv1d(y.T[:, None], k[None, None], padding=r)[:, 0].T[:T]
-
-    return conv(x * w[:, None]) / conv(w[:, None]).clamp(min=1e-9)
+    w = vis.to(x.dtype)[:, None]
+    return _conv_time(x * w, k) / _conv_time(w, k).clamp(min=1e-9)
 
 
 def smooth_visible(x: torch.Tensor, vis: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -136,18 +138,13 @@ def smooth_visible(x: torch.Tensor, vis: torch.Tensor, sigma: float) -> torch.Te
     """
     if sigma <= 0 or x.shape[0] < 2 or not bool(vis.any()):
         return x
-    T = x.shape[0]
-    y = x.reshape(T, -1).double()
+    y = x.reshape(x.shape[0], -1).double()
     r = int(math.ceil(3 * sigma))
     d = torch.arange(-r, r + 1, dtype=y.dtype)
     g = torch.exp(-0.5 * (d / sigma) ** 2)
     w = vis.to(y.dtype)[:, None]
-
-    def conv(z: torch.Tensor, k: torch.Tensor) -> torch.Tensor:  # (T, C): sum_s k[s - t] z[s], zero padding
-        return torch.nn.functional.conv1d(z.T[:, None], k[None, None], padding=r)[:, 0].T[:T]
-
-    s0, s1, s2 = conv(w, g), conv(w, d * g), conv(w, d * d * g)
-    t0, t1 = conv(w * y, g), conv(w * y, d * g)
+    s0, s1, s2 = _conv_time(w, g), _conv_time(w, d * g), _conv_time(w, d * d * g)
+    t0, t1 = _conv_time(w * y, g), _conv_time(w * y, d * g)
     det = s0 * s2 - s1 * s1
     mean = t0 / s0.clamp(min=1e-12)
     line = (s2 * t0 - s1 * t1) / det.clamp(min=1e-12)

@@ -151,9 +151,7 @@ def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor, sigma: floa
             """The prior's motion over frames ``idx`` (track-relative) moved rigidly onto observed frame ``a``:
             ground positions (..., 2) and the yaw change to apply."""
             dyaw = wrap_angle(yaw_o[a] - yaw_p[a])
-            c, s_ = torch.cos(dyaw), torch.sin(dyaw)
-            d = trans[idx, :2] - trans[a, :2]
-            xy = o_trans[k, lo + a, :2] + torch.stack([c * d[:, 0] - s_ * d[:, 1], s_ * d[:, 0] + c * d[:, 1]], -1)
+            xy = o_trans[k, lo + a, :2] + (trans[idx, :2] - trans[a, :2]) @ rot_z(dyaw)[:2, :2].T
             return xy, dyaw.expand(len(idx))
 
         sv = (seen - lo).tolist()  # visible frames lie inside the span (exists includes vis)
@@ -258,6 +256,8 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         P_c = pose_matrix(b.c_R, b.c_pelvis)
         T_c2w = init_cameras(implied_cameras(P_g, P_c), b.vis, gaps=optim.camera_gaps if method.optimize else "copy")
     cam_rel = cam_rel_w = psi_init = None
+    observed = lambda C: observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis,  # noqa: E731
+                                           exists=b.exists, psi=psi), C, optim.observed_smooth_sigma)
     seen = b.vis.any(0).nonzero()
     anchor = int(seen[0]) if len(seen) else 0
     if scene.cam_rel is not None and method.camera != "static" and float(np.max(scene.cam_rel_w, initial=0)) > 0:
@@ -265,12 +265,10 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         cam_rel_w = torch.as_tensor(scene.cam_rel_w, dtype=torch.float32)
         if method.optimize and not static:  # start from the measured motion, anchored where someone is first seen
             T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
-            psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w,
-                                    optim.observed_smooth_sigma)
+            psi_init = observed(T_c2w)
     if static and method.camera != "static":
         T_c2w = _level_camera_facing(C_static, T_c2w[anchor]).expand(F, 4, 4).clone()
-        psi_init = observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w,
-                                    optim.observed_smooth_sigma)
+        psi_init = observed(T_c2w)
     return FitInputs(K=torch.as_tensor(scene.K, dtype=torch.float32), exists=b.exists, vis=b.vis, psi_hat=psi,
                      body_joints=b.body_joints, j0=b.j0, kp2d=b.kp2d, est_c_pelvis=b.c_pelvis, est_c_R=b.c_R,
                      T_c2w_init=T_c2w, cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init,
