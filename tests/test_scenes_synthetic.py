@@ -198,6 +198,42 @@ def test_group_radius_keeps_people_together(cfg_factory):
     assert np.percentile(pair(close), 95) < 4.0
 
 
+def test_a_walker_heading_at_a_standing_person_passes_at_the_clearance():
+    """Walking straight at someone standing 4 m ahead (0.2 m to the side): with a clearance of 1 m the walker
+    bends round them, pelvis never nearer than ~1 m, turning no faster than the steer rate; without one they
+    walk through."""
+    from types import SimpleNamespace
+
+    from glamr.scenes.camera_path import simulate
+
+    F = 150
+    body = SkeletonBodyModel()
+    j0 = body.rest_joints(None)[0].numpy().astype(np.float64)
+    stand = walk_motion(F, 1, speed=0.0)
+    walk = walk_motion(F, 2, speed=1.2)
+    walk.root_orient[:] = walk.root_orient[0]
+    walk.trans[:, 0] = 0.2 - j0[0]
+    walk.trans[:, 1] = -4.0 + 1.2 * np.arange(F) / 30.0 - j0[1]  # straight along +y through (0.2, 0)
+    stand.trans[:, :2] = -j0[:2]
+    cam = SimpleNamespace(person_range=[0.0, 100.0], steer_deg_per_s=45.0, group_radius=None)
+    plan = {"mode": "static", "who": np.full(F, -1), "lag": 0.0, "dist": 6.0, "height": 1.5, "theta": 0.0, "w": 0.0}
+
+    def pelvis_gap(clearance):
+        out, _, _ = simulate([stand, walk], [0, 0], [j0, j0], F, plan, cam, 30.0, clearance=clearance)
+        a, b = (np.asarray(m.trans, np.float64)[:, :2] + j0[:2] for m in out)
+        return np.linalg.norm(a - b, axis=-1).min(), out
+
+    through, _ = pelvis_gap(0.0)
+    around, out = pelvis_gap(1.0)
+    assert through < 0.3 and around > 0.9, (through, around)
+    np.testing.assert_array_equal(out[0].trans, stand.trans)  # the standing person is not moved
+    assert 0.0 < out[1].meta["steered_deg"] < 90.0
+    R = aa_to_matrix(torch.as_tensor(out[1].root_orient, dtype=torch.float64))
+    extra = (R @ aa_to_matrix(torch.as_tensor(walk.root_orient, dtype=torch.float64)).transpose(-1, -2)).numpy()
+    yaw = np.unwrap(np.arctan2(extra[:, 1, 0], extra[:, 0, 0]))  # the steering yaw per frame
+    assert np.degrees(np.abs(np.diff(yaw))).max() <= 45.0 / 30.0 + 1e-3
+
+
 def test_person_range_must_be_an_interval(cfg_factory):
     import pytest
 

@@ -77,7 +77,7 @@ class SyntheticDatasetConfig:
     fps: float = 30.0
     image_size: list[int] = field(default_factory=lambda: [1280, 720])
     fov_deg: float = 60.0
-    min_distance: float = 1.0  # people never closer than this (pelvis, m) when placement allows
+    min_distance: float = 1.0  # people never closer than this (pelvis, m): placed apart, walkers steer round others
     spread: float = 3.0  # start positions within this radius (m)
     min_box_inside: float = 0.8  # visible only when this fraction of the box is in the image (less a margin)
     border_margin_px: float = 16.0  # ... the image shrunk by this many pixels on every side

@@ -16,7 +16,9 @@ beyond ``hi - band - r`` (``r``: their turning radius, at most a quarter of the 
 ``band``) turns, at up to ``camera.steer_deg_per_s``, until they head within 30 degrees of the camera; one
 nearer than ``lo + band`` turns until heading within 30 degrees of straight away from it; one farther than
 ``camera.group_radius`` from the others' centroid turns back toward them (``band`` = min(1 m, a quarter of
-the range)). Turning rotates the rest of the person's path and their root orientation about the vertical
+the range)); and, before all of these, a walker who would pass nearer than the dataset's ``min_distance``
+(pelvis to pelvis) to someone within ``AVOID_SECONDS`` turns away from them, to the side they already pass on,
+so people walk round each other rather than through. Turning rotates the rest of the person's path and their root orientation about the vertical
 through the pelvis, the body pose is kept: paths bend, nothing jumps. A person standing still is not moved, so
 someone the camera leaves behind leaves the view. ``person_range: null``: everyone walks their motion unchanged.
 """
@@ -34,12 +36,14 @@ from ..geometry import aa_to_matrix
 from ..utils.errors import UserError
 from .estimator import ou_noise
 
-__all__ = ["look_at", "camera_plan", "simulate", "add_jitter", "CONE_DEG", "MIN_STEER_SPEED"]
+__all__ = ["look_at", "camera_plan", "simulate", "add_jitter", "CONE_DEG", "MIN_STEER_SPEED", "AVOID_SECONDS"]
 
 #: steering turns a person until they head within this angle of (or away from) the camera
 CONE_DEG = 30.0
 #: people slower than this (m/s, smoothed over 0.25 s) are not steered
 MIN_STEER_SPEED = 0.3
+#: a walker looks this far ahead (s) for someone they would pass too near
+AVOID_SECONDS = 3.0
 
 
 def look_at(position: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -91,8 +95,12 @@ def camera_plan(cam: Any, rng: np.random.Generator, fps: float, F: int, P: int) 
 
 
 def simulate(motions: Sequence[MotionSequence], starts: Sequence[int], j0s: Sequence[np.ndarray], F: int,
-             plan: dict, cam: Any, fps: float) -> tuple[list[MotionSequence], np.ndarray, np.ndarray]:
-    """People and camera frame by frame: the (steered) motions, camera positions ``(F, 3)`` and look-at points."""
+             plan: dict, cam: Any, fps: float, clearance: float = 0.0
+             ) -> tuple[list[MotionSequence], np.ndarray, np.ndarray]:
+    """People and camera frame by frame: the (steered) motions, camera positions ``(F, 3)`` and look-at points.
+
+    ``clearance`` (m, pelvis to pelvis): a walker who would pass nearer than this to someone within
+    ``AVOID_SECONDS`` turns away from them (0: no avoidance)."""
     P = len(motions)
     base = np.full((P, F, 3), np.nan)  # placed pelvis paths
     for i, (m, s, j0) in enumerate(zip(motions, starts, j0s)):
@@ -165,7 +173,10 @@ def simulate(motions: Sequence[MotionSequence], starts: Sequence[int], j0s: Sequ
                     coh = min(1.0, max(0.0, (g - group) / band))
                     gx, gy = gx + coh * bx / g, gy + coh * by / g
                 pull = max(far, near, coh)
-                if speed > MIN_STEER_SPEED and pull > 0 and math.hypot(gx, gy) > 1e-6:
+                dodge = _dodge(i, t, h0, h1, others, px, py, pres, clearance, AVOID_SECONDS * fps)
+                if speed > MIN_STEER_SPEED and dodge:
+                    ang += rate * dodge  # avoiding someone comes before range and cohesion
+                elif speed > MIN_STEER_SPEED and pull > 0 and math.hypot(gx, gy) > 1e-6:
                     err = math.atan2(h0 * gy - h1 * gx, h0 * gx + h1 * gy)
                     if abs(err) > cone:
                         ang += math.copysign(rate * pull, err)
@@ -209,6 +220,31 @@ def simulate(motions: Sequence[MotionSequence], starts: Sequence[int], j0s: Sequ
                                   trans=(pel[i, sl] - j0).astype(np.float32), betas=m.betas, gender=m.gender,
                                   meta={**m.meta, "steered_deg": float(np.degrees(np.abs(psi[i, sl]).max()))}))
     return out, pos, look
+
+
+def _dodge(i: int, t: int, h0: float, h1: float, others: list[int], px: list, py: list, pres: list,
+           clearance: float, horizon: float) -> float:
+    """Turn (signed fraction of the steering rate) that takes walker ``i``, heading ``(h0, h1)`` m/frame at
+    frame ``t``, away from the most imminent of ``others`` they would pass nearer than ``clearance`` within
+    ``horizon`` frames (each other person keeps their last step); 0 when nobody is in the way."""
+    if clearance <= 0 or not others:
+        return 0.0
+    soonest, turn = horizon, 0.0
+    for j in others:
+        rx, ry = px[j][t - 1] - px[i][t - 1], py[j][t - 1] - py[i][t - 1]
+        moving = t >= 2 and pres[t - 2][j]
+        vx = h0 - (px[j][t - 1] - px[j][t - 2] if moving else 0.0)  # i's velocity relative to j
+        vy = h1 - (py[j][t - 1] - py[j][t - 2] if moving else 0.0)
+        vv = vx * vx + vy * vy
+        if vv < 1e-12:
+            continue
+        tca = (rx * vx + ry * vy) / vv  # frames to the closest approach
+        if not 0.0 < tca < soonest or math.hypot(rx - vx * tca, ry - vy * tca) >= clearance:
+            continue
+        soonest = tca
+        # j on the left of the relative motion: turn right (clockwise), and the other way round
+        turn = -1.0 if vx * ry - vy * rx > 0 else 1.0
+    return turn
 
 
 def add_jitter(pos: np.ndarray, look: np.ndarray, cam: Any, rng: np.random.Generator, fps: float

@@ -115,7 +115,8 @@ def generate_scene(
     base_joints = [_joints(body, m) for m in placed]
     for _attempt in range(5):  # redraw the camera until it sees every person at least sometimes
         plan = camera_plan(cfg.camera, rng, fps, F, len(placed))
-        steered, cam_pos, cam_look = simulate(placed, starts, j0s, F, plan, cfg.camera, fps)
+        steered, cam_pos, cam_look = simulate(placed, starts, j0s, F, plan, cfg.camera, fps,
+                                              clearance=float(cfg.min_distance))
         T_w2c, jitter = add_jitter(cam_pos, cam_look, cfg.camera, rng, fps)
         joints = [jb if m is mp else _joints(body, m) for m, mp, jb in zip(steered, placed, base_joints)]
         views = _views(steered, starts, joints, T_w2c, K, cfg, rng, fps)
