@@ -18,9 +18,10 @@ nearer than ``lo + band`` turns until heading within 30 degrees of straight away
 ``camera.group_radius`` from the others' centroid turns back toward them (``band`` = min(1 m, a quarter of
 the range)); and, before all of these, a walker who would pass nearer than the dataset's ``min_distance``
 (pelvis to pelvis) to someone within ``AVOID_SECONDS`` turns away from them, to the side they already pass on,
-so people walk round each other rather than through. Turning rotates the rest of the person's path and their root orientation about the vertical
-through the pelvis, the body pose is kept: paths bend, nothing jumps. A person standing still is not moved, so
-someone the camera leaves behind leaves the view. ``person_range: null``: everyone walks their motion unchanged.
+so people walk round each other rather than through. Turning rotates the rest of the person's path and their
+root orientation about the vertical through the pelvis, the body pose is kept: paths bend, nothing jumps. A
+person standing still is not moved, so someone the camera leaves behind leaves the view. ``person_range:
+null``: everyone walks their motion unchanged.
 """
 from __future__ import annotations
 
