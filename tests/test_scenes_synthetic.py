@@ -151,6 +151,13 @@ def _ground_distance(sc):
     return [np.linalg.norm(p.gt_joints[:, 0, :2] - centre[p.frames, :2], axis=-1) for p in sc.persons]
 
 
+def _steering_turn_deg(steered, free):
+    """Per-frame change (degrees) of the yaw that steering added to root orientations ``free`` (axis-angle)."""
+    R = aa_to_matrix(torch.as_tensor(np.asarray(steered), dtype=torch.float64))
+    extra = (R @ aa_to_matrix(torch.as_tensor(np.asarray(free), dtype=torch.float64)).transpose(-1, -2)).numpy()
+    return np.degrees(np.abs(np.diff(np.unwrap(np.arctan2(extra[:, 1, 0], extra[:, 0, 0])))))
+
+
 def _walkers(cfg_factory, overrides, seed=3, frames=900):
     cfg = cfg_factory("evaluate", ["dataset.track_span=scene", "dataset.camera.jitter_prob=0.0", "results=unused",
                                    *overrides])
@@ -178,11 +185,7 @@ def test_person_range_keeps_walkers_near_the_camera(cfg_factory):
         step_k = np.linalg.norm(np.diff(k.gt_joints[:, 0, :2], axis=0), axis=-1)
         step_f = np.linalg.norm(np.diff(f.gt_joints[:, 0, :2], axis=0), axis=-1)
         assert step_k.max() <= step_f.max() + 1e-4
-        Rk = aa_to_matrix(torch.as_tensor(k.gt_root_orient, dtype=torch.float64))
-        Rf = aa_to_matrix(torch.as_tensor(f.gt_root_orient, dtype=torch.float64))
-        extra = Rk @ Rf.transpose(-1, -2)  # the steering yaw per frame
-        yaw = np.unwrap(np.arctan2(extra[:, 1, 0].numpy(), extra[:, 0, 0].numpy()))
-        assert np.degrees(np.abs(np.diff(yaw))).max() <= 45.0 / 30.0 + 1e-3
+        assert _steering_turn_deg(k.gt_root_orient, f.gt_root_orient).max() <= 45.0 / 30.0 + 1e-3
         np.testing.assert_array_equal(k.gt_body_pose, f.gt_body_pose)
 
 
@@ -228,10 +231,7 @@ def test_a_walker_heading_at_a_standing_person_passes_at_the_clearance():
     assert through < 0.3 and around > 0.9, (through, around)
     np.testing.assert_array_equal(out[0].trans, stand.trans)  # the standing person is not moved
     assert 0.0 < out[1].meta["steered_deg"] < 90.0
-    R = aa_to_matrix(torch.as_tensor(out[1].root_orient, dtype=torch.float64))
-    extra = (R @ aa_to_matrix(torch.as_tensor(walk.root_orient, dtype=torch.float64)).transpose(-1, -2)).numpy()
-    yaw = np.unwrap(np.arctan2(extra[:, 1, 0], extra[:, 0, 0]))  # the steering yaw per frame
-    assert np.degrees(np.abs(np.diff(yaw))).max() <= 45.0 / 30.0 + 1e-3
+    assert _steering_turn_deg(out[1].root_orient, walk.root_orient).max() <= 45.0 / 30.0 + 1e-3
 
 
 def test_person_range_must_be_an_interval(cfg_factory):

@@ -174,10 +174,11 @@ def simulate(motions: Sequence[MotionSequence], starts: Sequence[int], j0s: Sequ
                     coh = min(1.0, max(0.0, (g - group) / band))
                     gx, gy = gx + coh * bx / g, gy + coh * by / g
                 pull = max(far, near, coh)
-                dodge = _dodge(i, t, h0, h1, others, px, py, pres, clearance, AVOID_SECONDS * fps)
-                if speed > MIN_STEER_SPEED and dodge:
+                walking = speed > MIN_STEER_SPEED
+                dodge = _dodge(i, t, h0, h1, others, px, py, pres, clearance, AVOID_SECONDS * fps) if walking else 0.0
+                if dodge:
                     ang += rate * dodge  # avoiding someone comes before range and cohesion
-                elif speed > MIN_STEER_SPEED and pull > 0 and math.hypot(gx, gy) > 1e-6:
+                elif walking and pull > 0 and math.hypot(gx, gy) > 1e-6:
                     err = math.atan2(h0 * gy - h1 * gx, h0 * gx + h1 * gy)
                     if abs(err) > cone:
                         ang += math.copysign(rate * pull, err)
