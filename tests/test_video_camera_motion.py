@@ -16,12 +16,13 @@ K = np.array([[FOCAL, 0, W / 2], [0, FOCAL, H / 2], [0, 0, 1.0]])
 BOX = np.array([140.0, 40.0, 180.0, 150.0])
 
 
-def _standing_person(body, F: int, tilt_deg: float = 0.0) -> PersonTrack:
+def _standing_person(body, F: int, tilt_deg: float = 0.0, lean: str = "x") -> PersonTrack:
     """A person standing 6 m in front of a level camera, feet on the floor 1.5 m below it, in every frame;
-    ``tilt_deg``: the fitted body leans that far towards the camera (the floor's normal is taken off by it)."""
+    ``tilt_deg``: the fitted body leans that far towards the camera (``lean`` x) or sideways (z; the floor's
+    normal is taken off by it)."""
     from scipy.spatial.transform import Rotation
 
-    ro = (Rotation.from_euler("x", tilt_deg, degrees=True) * Rotation.from_rotvec([math.pi, 0.0, 0.0])).as_rotvec()
+    ro = (Rotation.from_euler(lean, tilt_deg, degrees=True) * Rotation.from_rotvec([math.pi, 0.0, 0.0])).as_rotvec()
     with torch.no_grad():
         j = body(torch.zeros(1, 23, 3), global_orient=torch.as_tensor(ro, dtype=torch.float32)[None]).joints[0]
     toes_y = float(j[[10, 11], 1].max())  # camera y is down: the lowest toe has the largest y
@@ -32,20 +33,20 @@ def _standing_person(body, F: int, tilt_deg: float = 0.0) -> PersonTrack:
                        est_trans=np.tile(trans, (F, 1)), est_betas=np.zeros(0, np.float32), kp2d=z)
 
 
-def _scene(body, F: int, tilt_deg: float = 0.0) -> SceneRecord:
+def _scene(body, F: int, tilt_deg: float = 0.0, lean: str = "x") -> SceneRecord:
     return SceneRecord(name="ground", fps=30.0, image_size=np.array([W, H]), K=K, num_frames=F,
-                       persons=[_standing_person(body, F, tilt_deg)]).validate()
+                       persons=[_standing_person(body, F, tilt_deg, lean)]).validate()
 
 
-def _cameras(F: int, step: float = 0.05, yaw_deg: float = 0.5) -> np.ndarray:
-    """Camera -> world ``(F, 4, 4)``: forward along its optical axis, turning about its (vertical) y axis;
-    the world is camera 0's frame, so the floor is y = HEIGHT in every camera."""
+def _cameras(F: int, step: float = 0.05, yaw_deg: float = 0.5, axis: int = 2) -> np.ndarray:
+    """Camera -> world ``(F, 4, 4)``: forward along its optical axis (``axis`` 0: sideways), turning about
+    its (vertical) y axis; the world is camera 0's frame, so the floor is y = HEIGHT in every camera."""
     C = np.tile(np.eye(4), (F, 1, 1))
     for t in range(1, F):
         a = math.radians(yaw_deg)
         R = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
         step_T = np.eye(4)
-        step_T[:3, :3], step_T[:3, 3] = R, [0.0, 0.0, step]
+        step_T[:3, :3], step_T[:3, 3] = R, np.eye(3)[axis] * step
         C[t] = C[t - 1] @ step_T
     return C
 
@@ -115,6 +116,33 @@ def test_a_camera_that_only_turns_measures_no_step_with_the_floor_taken_tilted()
     true = np.linalg.inv(C[1:]) @ C[:-1]
     cos = np.clip((np.einsum("tij,tij->t", cm.rel[:, :3, :3], true[:, :3, :3]) - 1) / 2, -1, 1)
     assert np.degrees(np.arccos(cos)).max() < 0.1
+
+
+def test_a_moving_camera_fits_the_floor_tilt_the_people_got_wrong():
+    """A camera stepping 5 cm per frame while turning 0.5 degrees over a floor whose normal the people give 6
+    degrees off: the moving pairs see the floor's orientation in its flow, the normal comes back within a
+    degree and the steps' rotation and translation errors drop; camera_motion.tilt_sigma=0 keeps the people's
+    normal (and min_pairs above the clip's pairs does too)."""
+    body = build_body_model(None)
+    F = 14
+    C = _cameras(F, step=0.05, yaw_deg=0.5)
+    scene = _scene(body, F, tilt_deg=6.0)
+    frames = _render(C)
+    true = np.linalg.inv(C[1:]) @ C[:-1]
+
+    def errors(cfg):
+        cm = estimate_camera_motion(iter(frames), scene, body, cfg)
+        normal = math.degrees(math.acos(min(1.0, abs(float(cm.up[1])))))  # the true normal is camera -y
+        cos = np.clip((np.einsum("tij,tij->t", cm.rel[:, :3, :3], true[:, :3, :3]) - 1) / 2, -1, 1)
+        step = np.linalg.norm(cm.rel[:, :3, 3] - true[:, :3, 3], axis=-1).mean()
+        return normal, float(np.degrees(np.arccos(cos)).mean()), float(step)
+
+    fitted, kept, too_few = errors(None), errors({"tilt_sigma": 0.0}), errors({"tilt_min_pairs": F})
+    assert kept == too_few and kept[0] > 5.0
+    assert fitted[0] < 1.0, fitted
+    assert fitted[1] < 0.5 * kept[1] and fitted[2] < 0.5 * kept[2], (fitted, kept)
+    far = errors({"tilt_min_step": 0.06})  # no pair steps 6 cm: nothing fits the tilt
+    assert far == kept
 
 
 def test_a_textureless_floor_measures_nothing():

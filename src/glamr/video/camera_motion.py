@@ -69,11 +69,13 @@ def _cfg(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
 
 
 def ground_plane(scene: SceneRecord, body: BodyModel, foot_height: float = 0.03,
-                 smooth_frames: float = 5.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 smooth_frames: float = 5.0, up: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The floor in camera coordinates from the fitted people: ``(up (3,), height (F,), seen (F,) bool)``.
 
     ``up . X = height`` on the floor; ``seen`` marks frames where some person's feet were visible (others
-    take the nearest seen frame's height). Raises ``ValueError`` when nobody is visible.
+    take the nearest seen frame's height). ``up``: the floor's normal when known (default: the people's mean
+    body up axis); the height is then the people's feet along it. Raises ``ValueError`` when nobody is visible.
     """
     import roma
     import torch
@@ -98,8 +100,8 @@ def ground_plane(scene: SceneRecord, body: BodyModel, foot_height: float = 0.03,
             per_frame[int(f)].append(feet)
     if not ups:
         raise ValueError("no visible person to find the ground from")
-    up = np.concatenate(ups).mean(0)
-    up /= np.linalg.norm(up)
+    up = np.concatenate(ups).mean(0) if up is None else np.asarray(up, np.float64)
+    up = up / np.linalg.norm(up)
     h = np.full(F, np.nan)
     for f, feet_list in enumerate(per_frame):
         if feet_list:
@@ -120,6 +122,12 @@ def _lift(pts: np.ndarray, K_inv: np.ndarray, up: np.ndarray, height: float) -> 
     denom = r @ up
     lam = np.where(np.abs(denom) > 1e-9, height / np.where(np.abs(denom) > 1e-9, denom, 1.0), -1.0)
     return lam[:, None] * r, lam
+
+
+def _psd(I: np.ndarray) -> np.ndarray:
+    """The symmetric matrix ``I`` with its negative eigenvalues set to 0."""
+    lam, V = np.linalg.eigh(0.5 * (I + I.T))
+    return (V * np.clip(lam, 0.0, None)) @ V.T
 
 
 def _pixel_rays(shape: tuple[int, int], K_inv: np.ndarray) -> np.ndarray:
@@ -180,30 +188,63 @@ def _rigid_ransac(A: np.ndarray, B: np.ndarray, rng: np.random.Generator, iters:
     return R1.numpy(), t1.numpy(), best
 
 
-def _refine_in_image(R: np.ndarray, t: np.ndarray, A: np.ndarray, q: np.ndarray, K: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """``(R, t)`` refined so that the lifted points ``A (N, 3)`` moved by it project onto their tracked pixels
-    ``q (N, 2)`` in the next frame (robust least squares in pixels).
+def _tilted(up: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``up`` tilted by the small angles ``d (2,)`` (radians) about two axes perpendicular to it."""
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    n = up + d[0] * e1 + d[1] * np.cross(up, e1)
+    return n / np.linalg.norm(n)
+
+
+def _refine_in_image(R: np.ndarray, t: np.ndarray, p: np.ndarray, q: np.ndarray, K_inv: np.ndarray,
+                     K: np.ndarray, up: np.ndarray, height: float, tilt_sigma: float = 0.0,
+                     anchor_px: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(R, t)`` refined so that the floor pixels ``p (N, 2)`` lifted onto ``up . X = height`` and moved by it
+    project onto their tracked pixels ``q (N, 2)`` in the next frame (robust least squares in pixels);
+    ``(R, t, tilt (2,), information (2, 2))``: the tilt's information from the pixels (its inverse covariance,
+    the prior taken out; zeros when the normal is not fitted).
 
     The 3D fit of lifted points turns any error of the floor plane into motion: with the floor tilted by a few
     degrees, a camera that only turns sees its floor points lifted at scales that change as it turns, which the
     rigid fit reads as a step along the optical axis. In the image a rotation moves every pixel the same way at
-    any depth, so a turning camera's flow is explained with no step whatever the plane.
+    any depth, so a turning camera's flow is explained with no step whatever the plane. ``tilt_sigma > 0``
+    (radians): the plane's normal is fitted too (:func:`_tilted`, a Gaussian prior of that width): a camera
+    that moves sees the floor's orientation in the plane-induced flow (its homography), one that only turns does
+    not and keeps ``up``. A tilted floor turns about the floor point seen at pixel ``anchor_px`` (the people's
+    feet, which set its height; default: the image centre).
     """
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
-    def residual(x: np.ndarray) -> np.ndarray:
-        X = A @ Rotation.from_rotvec(x[:3]).as_matrix().T + x[3:]
-        z = np.maximum(X[:, 2], 1e-3)
-        u = X[:, :2] / z[:, None] * np.diag(K)[:2] + K[:2, 2]
-        return (u - q).ravel()
+    free = tilt_sigma > 0
+    f, c = np.diag(K)[:2], K[:2, 2]
+    pivot, lam = _lift((c if anchor_px is None else np.asarray(anchor_px, np.float64))[None], K_inv, up, height)
+    pivot = pivot[0] if lam[0] > 0 else None
 
-    x0 = np.r_[Rotation.from_matrix(R).as_rotvec(), t]
-    sol = least_squares(residual, x0, loss="soft_l1", f_scale=1.0, max_nfev=50, x_scale="jac")
+    def residual(x: np.ndarray) -> np.ndarray:
+        if free:
+            n = _tilted(up, x[6:])
+            A = _lift(p, K_inv, n, height if pivot is None else float(n @ pivot))[0]
+        else:
+            A = _lift(p, K_inv, up, height)[0]
+        X = A @ Rotation.from_rotvec(x[:3]).as_matrix().T + x[3:6]
+        z = np.maximum(X[:, 2], 1e-3)
+        r = (X[:, :2] / z[:, None] * f + c - q).ravel()
+        return np.r_[r, x[6:] / tilt_sigma] if free else r
+
+    x0 = np.r_[Rotation.from_matrix(R).as_rotvec(), t, np.zeros(2 if free else 0)]
+    sol = least_squares(residual, x0, loss="soft_l1", f_scale=1.0, max_nfev=50 if not free else 80, x_scale="jac")
     if not np.isfinite(sol.x).all():
-        return R, t
-    return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:]
+        return R, t, np.zeros(2), np.zeros((2, 2))
+    info = np.zeros((2, 2))
+    if free:  # the tilt's marginal information (Gauss-Newton), less the prior's
+        H = sol.jac.T @ sol.jac
+        try:
+            info = np.linalg.inv(np.linalg.inv(H)[6:, 6:]) - np.eye(2) / tilt_sigma ** 2
+        except np.linalg.LinAlgError:
+            info = np.zeros((2, 2))
+    return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:6], (sol.x[6:] if free else np.zeros(2)), info
 
 
 def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, body: BodyModel,
@@ -233,6 +274,8 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
     prev = None
     mask = rays = None
     t = -1
+    pairs: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # measured pairs' floor pixels, for the second pass
+    tilts: list[tuple[np.ndarray, float]] = []
     try:
         for t, frame in enumerate(frames):
             if t >= F:
@@ -255,9 +298,16 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
                         R, tr, inl = _rigid_ransac(A, B, rng, int(c["ransac_iters"]), float(c["ransac_tol"]))
                         inliers[k] = int(inl.sum())
                         if inl.sum() >= int(c["min_inliers"]):
+                            q0 = p0[ok, 0].astype(np.float64)[good][inl]
                             q1 = p1[ok, 0].astype(np.float64)[good][inl]
-                            R, tr = _refine_in_image(R, tr, A[inl], q1, K)
+                            R, tr, _, _ = _refine_in_image(R, tr, q0, q1, K_inv, K, up, height[k])
                             rel[k, :3, :3], rel[k, :3, 3], weight[k] = R, tr, 1.0
+                            pairs[k] = (q0, q1)
+                            if float(c["tilt_sigma"]) > 0 and np.linalg.norm(tr) >= float(c["tilt_min_step"]):
+                                b = boxes[k]
+                                feet = np.c_[(b[:, 0] + b[:, 2]) / 2, b[:, 3]].mean(0) if len(b) else None
+                                tilts.append(_refine_in_image(R, tr, q0, q1, K_inv, K, up, height[k],
+                                                              float(c["tilt_sigma"]), feet)[2:])
                 if bar is not None:
                     bar.update(1)
             prev = cur
@@ -271,6 +321,18 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
             bar.close()
     if t + 1 < F:
         log.warning("camera motion: the video gave %d frames, the scene has %d; the rest are unmeasured", t + 1, F)
+    if len(tilts) >= int(c["tilt_min_pairs"]):
+        # the floor's tilt seen by the moving pairs, each weighted by what its pixels say about it (a sideways
+        # step sees the roll, hardly the pitch, which it confuses with a turn), within one prior for the clip
+        infos = [_psd(I) for _, I in tilts]
+        tilt = np.linalg.solve(sum(infos) + np.eye(2) / float(c["tilt_sigma"]) ** 2,
+                               sum(I @ d for (d, _), I in zip(tilts, infos)))
+        up = _tilted(up, tilt)
+        _, height, _ = ground_plane(scene, body, float(c["foot_height"]), float(c["plane_smooth_frames"]), up=up)
+        for k, (q0, q1) in pairs.items():
+            rel[k, :3, :3], rel[k, :3, 3], _, _ = _refine_in_image(rel[k, :3, :3].astype(np.float64),
+                                                                rel[k, :3, 3].astype(np.float64), q0, q1, K_inv,
+                                                                K, up, height[k])
     return CameraMotion(rel=rel, weight=weight, inliers=inliers, up=up.astype(np.float32),
                         height=height.astype(np.float32))
 

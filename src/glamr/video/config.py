@@ -68,6 +68,11 @@ class CameraMotionConfig:
     ransac_iters: int = 200
     ransac_tol: float = 0.01  # inlier distance relative to depth
     min_inliers: int = 30  # a frame pair with fewer agreeing ground points is not measured
+    # the floor's normal fitted by the frame pairs whose camera steps at least tilt_min_step (m), within a prior
+    # of tilt_sigma (radians) about the people's up; corrected when tilt_min_pairs pairs saw it (tilt_sigma 0: off)
+    tilt_sigma: float = 0.1
+    tilt_min_step: float = 0.01
+    tilt_min_pairs: int = 10
     seed: int = 0
 
 
