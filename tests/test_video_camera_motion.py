@@ -116,13 +116,17 @@ def test_a_camera_that_only_turns_measures_no_step_with_the_floor_taken_tilted()
     true = np.linalg.inv(C[1:]) @ C[:-1]
     cos = np.clip((np.einsum("tij,tij->t", cm.rel[:, :3, :3], true[:, :3, :3]) - 1) / 2, -1, 1)
     assert np.degrees(np.arccos(cos)).max() < 0.1
+    # every pair proposes a tilt when none has to step (tilt_min_step 0, tilt_min_pairs 1), but a turn cannot
+    # see the floor's tilt, so none explains the pixels better and the people's normal stays
+    cm0 = estimate_camera_motion(iter(_render(C)), scene, body, {"tilt_min_step": 0.0, "tilt_min_pairs": 1})
+    assert np.allclose(cm0.up, up, atol=1e-6) and np.allclose(cm0.rel, cm.rel)
 
 
 def test_a_moving_camera_fits_the_floor_tilt_the_people_got_wrong():
     """A camera stepping 10 cm sideways per frame over a floor whose normal the people give 6 degrees off (they
     lean sideways): the moving pairs see the floor's roll in its flow, the normal comes back within 1.5 degrees
     and the steps' errors drop; camera_motion.tilt_sigma=0 keeps the people's normal, and so do too few pairs
-    (tilt_min_pairs) or pairs that step less than tilt_min_step."""
+    (tilt_min_pairs), pairs that step less than tilt_min_step, or a correction beyond tilt_max."""
     body = build_body_model(None)
     F = 20
     C = _cameras(F, step=0.1, yaw_deg=0.0, axis=0)
@@ -138,11 +142,11 @@ def test_a_moving_camera_fits_the_floor_tilt_the_people_got_wrong():
         return normal, float(np.degrees(np.arccos(cos)).mean()), float(step)
 
     fitted, kept = errors(None), errors({"tilt_sigma": 0.0})
-    print("TILT", fitted, kept)
     assert kept[0] > 5.0 and fitted[0] < 1.5, (fitted, kept)
     assert fitted[1] < kept[1] and fitted[2] < kept[2], (fitted, kept)
     assert errors({"tilt_min_pairs": F}) == kept  # F - 1 pairs: too few
     assert errors({"tilt_min_step": 0.2}) == kept  # no pair steps 20 cm
+    assert errors({"tilt_max": 0.05}) == kept  # the 6 degree correction is beyond 0.05 rad
 
 
 def test_a_textureless_floor_measures_nothing():

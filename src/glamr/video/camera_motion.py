@@ -42,6 +42,8 @@ DEFAULT_CAMERA_MOTION_CFG: dict[str, Any] = asdict(CameraMotionConfig())
 _FEET = (J["left_foot"], J["right_foot"], J["left_ankle"], J["right_ankle"])
 #: how far each of ``_FEET`` sits above the floor when the foot is flat (m), toes first
 _FOOT_LIFT = np.array([0.0, 0.0, 0.05, 0.05])
+#: a corrected floor normal is kept only if the pairs' summed pixel cost drops by at least this fraction
+TILT_MIN_GAIN = 0.02
 
 
 @dataclass
@@ -199,11 +201,12 @@ def _tilted(up: np.ndarray, d: np.ndarray) -> np.ndarray:
 def _refine_in_image(R: np.ndarray, t: np.ndarray, p: np.ndarray, q: np.ndarray, K_inv: np.ndarray,
                      K: np.ndarray, up: np.ndarray, height: float, tilt_sigma: float = 0.0,
                      anchor_px: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """``(R, t)`` refined so that the floor pixels ``p (N, 2)`` lifted onto ``up . X = height`` and moved by it
     project onto their tracked pixels ``q (N, 2)`` in the next frame (robust least squares in pixels);
-    ``(R, t, tilt (2,), information (2, 2))``: the tilt's information from the pixels (its inverse covariance,
-    the prior taken out; zeros when the normal is not fitted).
+    ``(R, t, tilt (2,), information (2, 2), cost)``: the tilt's information from the pixels (its inverse
+    covariance, the prior taken out; zeros when the normal is not fitted) and the fit's robust cost (soft-l1 of
+    the pixel residuals, px^2; inf when the fit failed).
 
     The 3D fit of lifted points turns any error of the floor plane into motion: with the floor tilted by a few
     degrees, a camera that only turns sees its floor points lifted at scales that change as it turns, which the
@@ -236,7 +239,7 @@ def _refine_in_image(R: np.ndarray, t: np.ndarray, p: np.ndarray, q: np.ndarray,
     x0 = np.r_[Rotation.from_matrix(R).as_rotvec(), t, np.zeros(2 if free else 0)]
     sol = least_squares(residual, x0, loss="soft_l1", f_scale=1.0, max_nfev=50 if not free else 80, x_scale="jac")
     if not np.isfinite(sol.x).all():
-        return R, t, np.zeros(2), np.zeros((2, 2))
+        return R, t, np.zeros(2), np.zeros((2, 2)), float("inf")
     info = np.zeros((2, 2))
     if free:  # the tilt's marginal information (Gauss-Newton), less the prior's
         H = sol.jac.T @ sol.jac
@@ -244,7 +247,49 @@ def _refine_in_image(R: np.ndarray, t: np.ndarray, p: np.ndarray, q: np.ndarray,
             info = np.linalg.inv(np.linalg.inv(H)[6:, 6:]) - np.eye(2) / tilt_sigma ** 2
         except np.linalg.LinAlgError:
             info = np.zeros((2, 2))
-    return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:6], (sol.x[6:] if free else np.zeros(2)), info
+    return (Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:6], (sol.x[6:] if free else np.zeros(2)), info,
+            float(sol.cost))
+
+
+def _tilt_candidates(tilts: list[tuple[np.ndarray, np.ndarray]], sigma: float) -> list[np.ndarray]:
+    """The floor's tilt (2,) from the moving pairs' own fits: their information-weighted mean within one prior
+    of width ``sigma`` for the clip (a sideways step sees the roll, hardly the pitch, which it confuses with a
+    turn), and their per-component median (robust to a few pairs that saw a wrong tilt)."""
+    infos = [_psd(I) for _, I in tilts]
+    weighted = np.linalg.solve(sum(infos) + np.eye(2) / sigma ** 2, sum(I @ d for (d, _), I in zip(tilts, infos)))
+    return [weighted, np.median(np.stack([d for d, _ in tilts]), axis=0)]
+
+
+def _correct_tilt(up: np.ndarray, height: np.ndarray, tilts: list[tuple[np.ndarray, np.ndarray]],
+                  pairs: dict[int, tuple[np.ndarray, np.ndarray]], cost: dict[int, float], rel: np.ndarray,
+                  scene: SceneRecord, body: BodyModel, K_inv: np.ndarray, K: np.ndarray, c: dict[str, Any]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The floor's normal and heights after the tilt correction, and ``rel`` refitted on it in place.
+
+    Each candidate tilt (:func:`_tilt_candidates`) no larger than ``tilt_max`` refits every measured pair on
+    its floor; the one whose pairs' summed robust pixel cost is lowest wins if it explains the pixels at least
+    ``TILT_MIN_GAIN`` better than the people's floor did, otherwise nothing changes (a camera that only
+    turns cannot see the floor's tilt, so no candidate gains there)."""
+    base = sum(cost.values())
+    best = None
+    for tilt in _tilt_candidates(tilts, float(c["tilt_sigma"])):
+        if not np.isfinite(tilt).all() or np.linalg.norm(tilt) > float(c["tilt_max"]):
+            continue
+        n = _tilted(up, tilt)
+        _, h, _ = ground_plane(scene, body, float(c["foot_height"]), float(c["plane_smooth_frames"]), up=n)
+        fits = {k: _refine_in_image(rel[k, :3, :3].astype(np.float64), rel[k, :3, 3].astype(np.float64), q0, q1,
+                                    K_inv, K, n, h[k]) for k, (q0, q1) in pairs.items()}
+        total = sum(f[4] for f in fits.values())
+        if total <= (1.0 - TILT_MIN_GAIN) * base and (best is None or total < best[0]):
+            best = (total, n, h, fits)
+    if best is None:
+        return up, height
+    _, n, h, fits = best
+    log.info("camera motion: the floor's normal corrected by %.1f deg (the pairs' pixel cost %.3g -> %.3g)",
+             np.degrees(np.arccos(np.clip(float(n @ up), -1.0, 1.0))), base, best[0])
+    for k, f in fits.items():
+        rel[k, :3, :3], rel[k, :3, 3] = f[0], f[1]
+    return n, h
 
 
 def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, body: BodyModel,
@@ -275,7 +320,8 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
     mask = rays = None
     t = -1
     pairs: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # measured pairs' floor pixels, for the second pass
-    tilts: list[tuple[np.ndarray, float]] = []
+    cost: dict[int, float] = {}  # each measured pair's robust pixel cost on the people's floor
+    tilts: list[tuple[np.ndarray, np.ndarray]] = []  # (tilt (2,), information (2, 2)) of the moving pairs
     try:
         for t, frame in enumerate(frames):
             if t >= F:
@@ -300,14 +346,14 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
                         if inl.sum() >= int(c["min_inliers"]):
                             q0 = p0[ok, 0].astype(np.float64)[good][inl]
                             q1 = p1[ok, 0].astype(np.float64)[good][inl]
-                            R, tr, _, _ = _refine_in_image(R, tr, q0, q1, K_inv, K, up, height[k])
+                            R, tr, _, _, cost[k] = _refine_in_image(R, tr, q0, q1, K_inv, K, up, height[k])
                             rel[k, :3, :3], rel[k, :3, 3], weight[k] = R, tr, 1.0
                             pairs[k] = (q0, q1)
                             if float(c["tilt_sigma"]) > 0 and np.linalg.norm(tr) >= float(c["tilt_min_step"]):
                                 b = boxes[k]
                                 feet = np.c_[(b[:, 0] + b[:, 2]) / 2, b[:, 3]].mean(0) if len(b) else None
                                 tilts.append(_refine_in_image(R, tr, q0, q1, K_inv, K, up, height[k],
-                                                              float(c["tilt_sigma"]), feet)[2:])
+                                                              float(c["tilt_sigma"]), feet)[2:4])
                 if bar is not None:
                     bar.update(1)
             prev = cur
@@ -322,17 +368,7 @@ def estimate_camera_motion(frames: Iterable[np.ndarray], scene: SceneRecord, bod
     if t + 1 < F:
         log.warning("camera motion: the video gave %d frames, the scene has %d; the rest are unmeasured", t + 1, F)
     if len(tilts) >= int(c["tilt_min_pairs"]):
-        # the floor's tilt seen by the moving pairs, each weighted by what its pixels say about it (a sideways
-        # step sees the roll, hardly the pitch, which it confuses with a turn), within one prior for the clip
-        infos = [_psd(I) for _, I in tilts]
-        tilt = np.linalg.solve(sum(infos) + np.eye(2) / float(c["tilt_sigma"]) ** 2,
-                               sum(I @ d for (d, _), I in zip(tilts, infos)))
-        up = _tilted(up, tilt)
-        _, height, _ = ground_plane(scene, body, float(c["foot_height"]), float(c["plane_smooth_frames"]), up=up)
-        for k, (q0, q1) in pairs.items():
-            rel[k, :3, :3], rel[k, :3, 3], _, _ = _refine_in_image(rel[k, :3, :3].astype(np.float64),
-                                                                rel[k, :3, 3].astype(np.float64), q0, q1, K_inv,
-                                                                K, up, height[k])
+        up, height = _correct_tilt(up, height, tilts, pairs, cost, rel, scene, body, K_inv, K, c)
     return CameraMotion(rel=rel, weight=weight, inliers=inliers, up=up.astype(np.float32),
                         height=height.astype(np.float32))
 

@@ -69,8 +69,10 @@ class CameraMotionConfig:
     ransac_tol: float = 0.01  # inlier distance relative to depth
     min_inliers: int = 30  # a frame pair with fewer agreeing ground points is not measured
     # the floor's normal fitted by the frame pairs whose camera steps at least tilt_min_step (m), within a prior
-    # of tilt_sigma (radians) about the people's up; corrected when tilt_min_pairs pairs saw it (tilt_sigma 0: off)
+    # of tilt_sigma (radians) about the people's up; corrected when tilt_min_pairs pairs saw it, the correction is
+    # at most tilt_max (radians) and it explains the pairs' pixels better (tilt_sigma 0: off)
     tilt_sigma: float = 0.1
+    tilt_max: float = 0.17
     tilt_min_step: float = 0.01
     tilt_min_pairs: int = 10
     seed: int = 0
