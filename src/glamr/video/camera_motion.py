@@ -222,8 +222,10 @@ def _refine_in_image(R: np.ndarray, t: np.ndarray, p: np.ndarray, q: np.ndarray,
 
     free = tilt_sigma > 0
     f, c = np.diag(K)[:2], K[:2, 2]
-    pivot, lam = _lift((c if anchor_px is None else np.asarray(anchor_px, np.float64))[None], K_inv, up, height)
-    pivot = pivot[0] if lam[0] > 0 else None
+    pivot = None  # the floor point the tilted floor turns about (only when the normal is fitted)
+    if free:
+        P, lam = _lift((c if anchor_px is None else np.asarray(anchor_px, np.float64))[None], K_inv, up, height)
+        pivot = P[0] if lam[0] > 0 else None
 
     def residual(x: np.ndarray) -> np.ndarray:
         if free:
