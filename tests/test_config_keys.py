@@ -63,6 +63,7 @@ def _differs(a, b) -> bool:
     ("optim.traj_rot_weight=10.0", True),
     ("optim.traj_depth_weight=0.1", True),
     ("optim.camera_gaps=copy", True),
+    ("optim.camera_init=eq1", True),
     ("optim.pose_smooth_sigma=0.0", True),
     ("optim.root_smooth_sigma=0.0", True),
     ("optim.observed_root_fade=null", True),
@@ -86,6 +87,12 @@ def test_an_optim_or_method_key_changes_the_result(baseline, tiny_ckpts, overrid
     tmp, base = baseline
     res, _ = _run(_config(tmp, tiny_ckpts, [override]), together)
     assert _differs(res, base[together]), f"{override} changed nothing"
+
+
+def test_the_consensus_cameras_act_only_where_people_are_seen_together(baseline, tiny_ckpts):
+    tmp, base = baseline
+    res, _ = _run(_config(tmp, tiny_ckpts, ["optim.camera_init=eq1"]), False)
+    assert not _differs(res, base[False])
 
 
 @pytest.mark.parametrize("term", ["pen", "vo", "vo_chain"])
@@ -129,6 +136,7 @@ def test_optim_variants_override_only_what_they_change():
     paper = optim_config(compose("optimize", ["optim=paper"]).optim)
     assert dataclasses.astuple(paper.stages["main"].weights) == (1.0, 1e5, 100.0, 1e4, 1e5, 0.0, 0.0)
     assert paper.stages["warmup"].solo_vars is None
+    assert paper.camera_init == "eq1" and default.camera_init == "consensus"
     assert paper.stages["common"].iters == 0 and default.stages["common"].vars == ["common"]  # not in the paper
 
 

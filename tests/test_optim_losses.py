@@ -153,3 +153,50 @@ def test_interpolated_camera_gaps():
     out = interpolate_camera_gaps(C.clone(), has)
     assert torch.allclose(out[1:5], C[1:5], atol=1e-9)  # linear motion and uniform yaw are recovered
     assert torch.allclose(out[0], C[1]) and torch.allclose(out[5], C[4])  # ends copy the nearest
+
+
+def _panning_scene(drift_deg: float, pan_deg: float = 30.0):
+    """A camera panning ``pan_deg`` over 120 frames and two people whose predicted worlds drift in yaw by
+    +-drift_deg over the clip (person 0 alone on 0-39, both on 40-79, person 1 alone on 80-119)."""
+    F = 120
+    t = torch.arange(F, dtype=torch.float64)
+    C_true = G.make_transform(G.rot_z(torch.deg2rad(pan_deg * t / F)) @ G.aa_to_matrix(torch.tensor([-1.7, 0.0, 0.0], dtype=torch.float64)),
+                              torch.stack([0.01 * t * (pan_deg != 0), 0 * t, 1.5 + 0 * t], -1))
+    P_cam = G.make_transform(G.aa_to_matrix(torch.tensor([[3.0, 0.2, 0.1], [2.9, -0.4, 0.0]], dtype=torch.float64))[:, None].expand(2, F, 3, 3),
+                             torch.tensor([[0.5, 0.3, 5.0], [-0.8, 0.3, 7.0]], dtype=torch.float64)[:, None].expand(2, F, 3))
+    drift = torch.stack([t, -t]) / F * math.radians(drift_deg)  # (2, F)
+    A = G.make_transform(G.rot_z(drift), torch.zeros(2, F, 3, dtype=torch.float64))
+    P_global = G.compose(A, G.compose(C_true, P_cam))
+    vis = torch.zeros(2, F, dtype=torch.bool)
+    vis[0, :80], vis[1, 40:] = True, True
+    return C_true, P_global, P_cam, vis
+
+
+def _steps_deg(C):
+    R = C[1:, :3, :3].transpose(-1, -2) @ C[:-1, :3, :3]
+    return torch.rad2deg(torch.acos(((R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1)))
+
+
+def test_consensus_cameras_are_the_camera_when_the_people_agree():
+    from glamr.optim.camera_init import consensus_cameras
+
+    C_true, P_global, P_cam, vis = _panning_scene(0.0, pan_deg=0.0)
+    C_imp = implied_cameras(P_global, P_cam)
+    C = consensus_cameras(C_imp, vis, P_global, P_cam, init_cameras(C_imp, vis, "interpolate"))
+    assert torch.allclose(C, C_true, atol=1e-6)
+
+
+def test_consensus_cameras_move_smoothly_where_the_visible_people_change():
+    """Eq. 1 jumps by the people's disagreement where the visible set changes; the consensus camera does
+    not, and it stays nearer the true camera than Eq. 1's average."""
+    from glamr.optim.camera_init import consensus_cameras
+
+    C_true, P_global, P_cam, vis = _panning_scene(40.0)
+    C_imp = implied_cameras(P_global, P_cam)
+    C_eq1 = init_cameras(C_imp, vis, "interpolate")
+    C = consensus_cameras(C_imp, vis, P_global, P_cam, C_eq1)
+    eq1_steps, steps, true_steps = _steps_deg(C_eq1), _steps_deg(C), _steps_deg(C_true)
+    assert float(eq1_steps[[39, 79]].min()) > 5.0  # the jumps the change of people makes
+    assert float(steps.max()) < 0.6 and float(true_steps.max()) < 0.3
+    err = lambda X: _steps_deg(torch.stack([X, C_true], 1).reshape(-1, 4, 4))[::2]  # noqa: E731  per-frame angle
+    assert float(err(C).mean()) < 0.7 * float(err(C_eq1).mean())

@@ -325,6 +325,7 @@ def test_observed_root_fades_each_side_of_a_gap_between_two_sightings():
 @pytest.mark.parametrize("override,key", [("optim.observed_root_fade=-3", "optim.observed_root_fade"),
                                           ("optim.root_smooth_sigma=-1", "optim.root_smooth_sigma"),
                                           ("optim.camera_gaps=hold", "optim.camera_gaps"),
+                                          ("optim.camera_init=mean", "optim.camera_init"),
                                           ("optim.stages.main.iters=-1", "optim.stages.main.iters"),
                                           ("optim.stages.warmup.iters=-5", "optim.stages.warmup.iters")])
 def test_bad_optim_settings_are_one_line(override, key):

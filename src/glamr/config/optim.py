@@ -77,6 +77,11 @@ class OptimConfig:
     # starting cameras where nobody is visible: interpolate (the first-order smoothness minimiser) | copy the
     # last one (the Eq. 1 rule, always used without optimization)
     camera_gaps: str = "interpolate"
+    # starting cameras of an optimizing method where no camera motion is measured: consensus (one smooth camera
+    # that every person's implied camera agrees with up to that person's slowly drifting placement error, and
+    # the trajectories start where those cameras see the people) | eq1 (Eq. 1's per-frame average; the
+    # trajectories start at the predictor's)
+    camera_init: str = "consensus"
     # frames; Gaussian smoothing of the estimated body pose over visible frames before infilling and
     # trajectory prediction (0: off)
     pose_smooth_sigma: float = 1.0
@@ -112,6 +117,7 @@ class MethodConfig:
 
 _CHOICES = {"infill": ("model", "slerp"), "trajectory": ("predictor", "camera"), "camera": ("eq1", "static")}
 _VARS = ("traj", "camera", "common")
+CAMERA_INIT = ("consensus", "eq1")
 CAMERA_MOTION = ("auto", "static", "moving")
 
 
@@ -146,6 +152,8 @@ def optim_config(cfg: Any) -> OptimConfig:
         raise ValueError(f"optim.observed_root_fade={o.observed_root_fade}: must be > 0 frames, or null (off)")
     if o.camera_gaps not in ("interpolate", "copy"):
         raise ValueError(f"optim.camera_gaps={o.camera_gaps!r}: choose one of ['interpolate', 'copy']")
+    if o.camera_init not in CAMERA_INIT:
+        raise ValueError(f"optim.camera_init={o.camera_init!r}: choose one of {list(CAMERA_INIT)}")
     if o.camera_motion not in CAMERA_MOTION:
         raise ValueError(f"optim.camera_motion={o.camera_motion!r}: choose one of {list(CAMERA_MOTION)}")
     if not o.vo_windows or any(int(k) < 1 for k in o.vo_windows):

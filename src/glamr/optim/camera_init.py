@@ -13,6 +13,8 @@ nearest frames where the reference is visible).
 """
 from __future__ import annotations
 
+import math
+
 import roma
 import torch
 
@@ -138,3 +140,96 @@ def chain_cameras(T_c2w: torch.Tensor, cam_rel: torch.Tensor, cam_rel_w: torch.T
         step = cam_rel[t] if meas[t] else invert(T_c2w[t + 1]) @ T_c2w[t]
         out[t] = out[t + 1] @ step
     return out
+
+
+#: Scales of the consensus cameras' least squares (:func:`consensus_cameras`), per frame at 30 fps: how far an
+#: implied camera's yaw (rad) and centre (m) scatter about the camera's (the estimator's per-frame orientation
+#: and depth error); the camera's frame-to-frame change of yaw and centre; and the frame-to-frame change of one
+#: person's placement error (the predictor's heading and position drift).
+CONSENSUS_SIGMA = {"yaw": 0.1, "pos": 0.3, "cam_yaw": 0.01, "cam_pos": 0.05, "drift_yaw": 0.01, "drift_pos": 0.01}
+
+
+def _smooth_split(obs: list[tuple[torch.Tensor, torch.Tensor]], F: int, s_obs: float, s_cam: float,
+                  s_drift: float) -> torch.Tensor:
+    """Least squares ``x (F, D)`` (float64): per person, observations ``y (n, D)`` on frames ``f (n,)`` of
+    ``x_t + a_t`` with that person's own offset ``a`` (over the span of ``f``); ``x`` and every ``a`` penalised on
+    their first differences (scales ``s_cam``, ``s_drift``), every ``a`` weakly towards zero (which fixes the
+    constant split between the camera and the offsets)."""
+    import numpy as np
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    D = obs[0][1].shape[-1] if obs else 1
+    rows: list[int] = []
+    cols: list[int] = []
+    vals: list[float] = []
+    rhs: list[np.ndarray] = []
+    zero = np.zeros(D)
+
+    def add(entries, b):
+        for c, v in entries:
+            rows.append(len(rhs)), cols.append(c), vals.append(v)
+        rhs.append(b)
+
+    def smooth(base: int, lo: int, hi: int, scale: float):
+        for t in range(lo, hi):
+            add([(base + t, -1 / scale), (base + t + 1, 1 / scale)], zero)
+
+    smooth(0, 0, F - 1, s_cam)
+    n_var = F
+    for f, y in obs:
+        lo, hi = int(f[0]), int(f[-1])
+        base = n_var - lo  # the offset of frame t is variable base + t
+        n_var += hi - lo + 1
+        for t, v in zip(f.tolist(), y.double().numpy()):
+            add([(t, 1 / s_obs), (base + t, 1 / s_obs)], v / s_obs)
+        smooth(base, lo, hi, s_drift)
+        for t in range(lo, hi + 1):
+            add([(base + t, 1e-3 / s_obs)], zero)
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(len(rhs), n_var))
+    x = spsolve((A.T @ A).tocsc(), A.T @ np.stack(rhs))
+    return torch.as_tensor(np.asarray(x).reshape(n_var, D)[:F])
+
+
+def consensus_cameras(C_implied: torch.Tensor, vis: torch.Tensor, P_global: torch.Tensor, P_cam: torch.Tensor,
+                      C_eq1: torch.Tensor) -> torch.Tensor:
+    """Cameras ``(F, 4, 4)`` (c2w) that every person's implied camera agrees with up to a slowly drifting
+    placement error of that person: Eq. 1's average jumps where the set of visible people changes, by the
+    people's disagreement (each person's predicted path drifts in its own way); here the disagreement is taken
+    by per-person offsets that change slowly, the camera moves smoothly through the change.
+
+    Yaw first (about world z, the tilt kept from ``C_eq1``, Eq. 1's average), then the camera centres given those
+    rotations, each as a sparse least squares (:func:`_smooth_split`, scales :data:`CONSENSUS_SIGMA`); frames
+    where nobody is seen follow the smoothness alone (linear between the frames around them). A motion that
+    every visible person's implied camera shares is split between the camera and the offsets by the scales.
+    ``C_implied``, ``P_global``, ``P_cam`` ``(P, F, 4, 4)``, ``vis`` ``(P, F)``.
+    """
+    import numpy as np
+
+    P, F = vis.shape
+    S = CONSENSUS_SIGMA
+    if not bool(vis.any()):
+        return C_eq1
+    axis = lambda R: torch.atan2(R[..., 1, 2], R[..., 0, 2])  # noqa: E731  heading of the optical axis
+    yaw_eq1 = axis(C_eq1[:, :3, :3].double())
+    tilt = rot_z(-yaw_eq1) @ C_eq1[:, :3, :3].double()
+    ref_yaw = torch.as_tensor(np.unwrap(yaw_eq1.numpy()))
+    obs = []
+    for k in range(P):
+        f = torch.nonzero(vis[k]).squeeze(-1)
+        if len(f) == 0:
+            continue
+        y = torch.as_tensor(np.unwrap(axis(C_implied[k, f, :3, :3].double()).numpy()))
+        y = y + 2 * math.pi * torch.round((ref_yaw[f[0]] - y[0]) / (2 * math.pi))  # the branch of Eq. 1's yaw
+        obs.append((f, y[:, None]))
+    theta = _smooth_split(obs, F, S["yaw"], S["cam_yaw"], S["drift_yaw"])[:, 0]
+    R = rot_z(theta) @ tilt
+    obs = []
+    for k in range(P):
+        f = torch.nonzero(vis[k]).squeeze(-1)
+        if len(f) == 0:
+            continue
+        centre = P_global[k, f, :3, 3].double() - (R[f] @ P_cam[k, f, :3, 3].double()[..., None])[..., 0]
+        obs.append((f, centre))
+    pos = _smooth_split(obs, F, S["pos"], S["cam_pos"], S["drift_pos"])
+    return make_transform(R, pos).to(C_eq1.dtype)

@@ -29,7 +29,8 @@ from ..geometry import (
     smooth_visible,
 )
 from ..scenes.record import SceneRecord
-from .camera_init import chain_cameras, implied_cameras, init_cameras, placement_to_reference, pose_matrix
+from .camera_init import (chain_cameras, consensus_cameras, implied_cameras, init_cameras, placement_to_reference,
+                          pose_matrix)
 from .fitter import FitInputs
 from .losses import chain_prefix
 from .prepare import SceneBatch
@@ -254,7 +255,8 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         trans0, R0 = ego_to_global(psi)
         P_g = pose_matrix(R0, trans0 + b.j0[:, None])
         P_c = pose_matrix(b.c_R, b.c_pelvis)
-        T_c2w = init_cameras(implied_cameras(P_g, P_c), b.vis, gaps=optim.camera_gaps if method.optimize else "copy")
+        C_imp = implied_cameras(P_g, P_c)
+        T_c2w = init_cameras(C_imp, b.vis, gaps=optim.camera_gaps if method.optimize else "copy")
     cam_rel = cam_rel_w = psi_init = None
     observed = lambda C: observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis,  # noqa: E731
                                            exists=b.exists, psi=psi), C, optim.observed_smooth_sigma)
@@ -266,6 +268,10 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         if method.optimize and not static:  # start from the measured motion, anchored where someone is first seen
             T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
             psi_init = observed(T_c2w)
+    elif (method.optimize and not static and method.camera != "static" and optim.camera_init == "consensus"
+          and bool((b.vis.sum(0) >= 2).any())):  # only people seen together show the camera apart from a drift
+        T_c2w = consensus_cameras(C_imp, b.vis, P_g, P_c, T_c2w)
+        psi_init = observed(T_c2w)
     if static and method.camera != "static":
         T_c2w = _level_camera_facing(C_static, T_c2w[anchor]).expand(F, 4, 4).clone()
         psi_init = observed(T_c2w)
