@@ -66,8 +66,7 @@ def _differs(a, b) -> bool:
     ("optim.camera_init=eq1", True),
     ("optim.pose_smooth_sigma=0.0", True),
     ("optim.root_smooth_sigma=0.0", True),
-    ("optim.observed_root_fade=null", True),
-    ("optim.observed_root_sigma=3.0", True),
+    ("optim.observed_root_fade=15.0", True),
     ("optim.stages.main.lr=0.01", True),
     ("optim.stages.main.iters=3", True),
     ("optim.stages.main.vars=[camera]", True),
@@ -87,6 +86,14 @@ def test_an_optim_or_method_key_changes_the_result(baseline, tiny_ckpts, overrid
     tmp, base = baseline
     res, _ = _run(_config(tmp, tiny_ckpts, [override]), together)
     assert _differs(res, base[together]), f"{override} changed nothing"
+
+
+def test_the_observed_root_sigma_smooths_the_read_out(baseline, tiny_ckpts):
+    tmp, _ = baseline
+    fade = ["optim.observed_root_fade=15.0"]
+    raw, _ = _run(_config(tmp, tiny_ckpts, fade + ["optim.observed_root_sigma=0.0"]))
+    smooth, _ = _run(_config(tmp, tiny_ckpts, fade + ["optim.observed_root_sigma=3.0"]))
+    assert _differs(raw, smooth)
 
 
 def test_the_consensus_cameras_act_only_where_people_are_seen_together(baseline, tiny_ckpts):

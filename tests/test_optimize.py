@@ -334,7 +334,7 @@ def test_bad_optim_settings_are_one_line(override, key):
         optim_config(cfg.optim)
     assert "\n" not in str(e.value)
     o = optim_config(compose("optimize", []).optim)
-    assert o.root_smooth_sigma == 2.0 and o.observed_root_fade == 15.0 and list(o.stages) == ["warmup", "main", "common"]
+    assert o.root_smooth_sigma == 2.0 and o.observed_root_fade is None and list(o.stages) == ["warmup", "main", "common"]
 
 
 def test_negative_iterations_on_the_command_line_are_one_line_exit_2(tmp_path):

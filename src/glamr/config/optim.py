@@ -87,8 +87,8 @@ class OptimConfig:
     pose_smooth_sigma: float = 1.0
     root_smooth_sigma: float = 2.0  # frames; the same for the estimated camera-frame root orientation R~
     # after the optimization, visible frames take their world root orientation from the optimized camera and
-    # R~; the correction fades over this many frames into the gaps (null: off)
-    observed_root_fade: Optional[float] = 15.0
+    # R~; the correction fades over this many frames into the gaps (null: off, the fit's own orientation)
+    observed_root_fade: Optional[float] = None
     observed_root_sigma: float = 0.0  # frames; Gaussian smoothing of that correction (0: off)
     # frames; where the fit starts on the observations (measured camera motion, or a static camera), local-linear
     # Gaussian smoothing of the observed root positions over each track's visible frames (a steady walk is kept
