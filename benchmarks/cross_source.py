@@ -123,16 +123,19 @@ def _f(v: float | None, fmt: str) -> str:
 
 
 def infiller_table(results: dict[str, dict[str, dict[str, float]]], cols: list[str]) -> str:
-    lines = ["PA-MPJPE (mm) on the occluded frames: **best-of-5** / one sample / slerp / hold (best-of-5 vs slerp)",
+    lines = ["PA-MPJPE (mm) on the occluded frames: **best-of-5 checked against slerp** (clips that fell back) / "
+             "best-of-5 unchecked / one sample unchecked / slerp / hold (checked best-of-5 vs slerp)",
              "", "| trained on | " + " | ".join(f"{c} test" for c in cols) + " |", "|---|" + "---|" * len(cols)]
     for label, per in results.items():
         cells = []
         for c in cols:
             m = per[c]
-            best, slerp = m.get("test/sample_pa_mpjpe"), m.get("test/slerp_pa_mpjpe")
+            best, slerp = m.get("test/checked_pa_mpjpe"), m.get("test/slerp_pa_mpjpe")
             rel = 100.0 * (best / slerp - 1.0) if best is not None and slerp else None
-            cells.append(f"**{_f(best, '.1f')}** / {_f(m.get('test/single_pa_mpjpe'), '.1f')} / {_f(slerp, '.1f')} / "
-                         f"{_f(m.get('test/hold_pa_mpjpe'), '.1f')} ({_f(rel, '+.1f')}%)")
+            fb = m.get("test/check_fallback")
+            cells.append(f"**{_f(best, '.1f')}** ({_f(None if fb is None else 100 * fb, '.0f')}%) / "
+                         f"{_f(m.get('test/sample_pa_mpjpe'), '.1f')} / {_f(m.get('test/single_pa_mpjpe'), '.1f')} / "
+                         f"{_f(slerp, '.1f')} / {_f(m.get('test/hold_pa_mpjpe'), '.1f')} ({_f(rel, '+.1f')}%)")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines.append("| windows | " + " | ".join(str(int(next(iter(results.values()))[c]["windows"])) for c in cols) + " |")
     return "\n".join(lines)

@@ -327,6 +327,30 @@ def test_num_samples_is_the_n_of_the_best_of_n_validation_error(cfg_factory):
     assert asked == [3] and m.val_metrics["sample"].compute() > 0
 
 
+def test_check_frames_and_margin_decide_the_fallback_to_slerp(cfg_factory):
+    from test_models_infiller import _smooth_motion
+
+    from glamr.models.baselines import slerp_infill
+    from glamr.models.infiller import infill
+
+    direct = ["model.net.residual=false"]  # untrained: far worse than slerp
+    cfg, m = _tiny_model(cfg_factory, "infiller", direct, data=["data.window=20"])
+    assert (cfg.model.check_frames, cfg.model.check_margin) == (6, 1.1)
+    pose = _smooth_motion()
+    vis = torch.ones(60, dtype=torch.bool)
+    vis[22:34] = False
+    slerp = slerp_infill(pose[None], vis[None])[0]
+    m.eval()
+    assert torch.allclose(infill(m, pose, vis, seed=0)[0], slerp, atol=1e-5)  # the untrained net falls back
+    for ov in (["model.check_frames=0"], ["model.check_margin=1e9"], ["model.check_frames=3", "model.check_margin=1e9"]):
+        _, m2 = _tiny_model(cfg_factory, "infiller", direct + ov, data=["data.window=20"])
+        m2.load_state_dict(m.state_dict())
+        m2.eval()
+        assert not torch.allclose(infill(m2, pose, vis, seed=0)[0], slerp, atol=1e-2), ov
+    _, m3 = _tiny_model(cfg_factory, "infiller", ["model.check_frames=3"], data=["data.window=20"])
+    assert m3.hparams.check_frames == 3
+
+
 def test_traj_pred_kl_weight_reaches_the_net(cfg_factory):
     _, m = _tiny_model(cfg_factory, "traj_pred", ["model.kl_weight=0.25"])
     assert m.net.kl_weight == 0.25

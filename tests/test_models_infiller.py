@@ -9,7 +9,7 @@ import torch
 from glamr.geometry import aa_to_rot6d
 from glamr.geometry import nearest_visible
 from glamr.models.baselines import hold_infill, slerp_infill
-from glamr.models.infiller import InfillerModule, infill, window_split
+from glamr.models.infiller import InfillerModule, infill, pseudo_gap_mask, slerp_check, window_split
 
 torch.set_num_threads(1)
 
@@ -69,12 +69,12 @@ def test_infill_keeps_visible_frames(model):
     vis[10:30] = False
     vis[50:52] = False
     vis[70:] = False
-    out = infill(model, pose, vis, num_samples=2, seed=0)
+    out = infill(model, pose, vis, num_samples=2, seed=0, check_frames=0)  # the network, unchecked
     assert out.shape == (2, T, 23, 3) and torch.isfinite(out).all()
     assert torch.equal(out[:, vis], pose[vis].expand(2, -1, -1, -1))
     assert not torch.allclose(out[0, ~vis], out[1, ~vis])  # two different samples
     # deterministic given the seed; numpy input works
-    assert torch.equal(infill(model, pose.numpy(), vis.numpy(), num_samples=2, seed=0), out)
+    assert torch.equal(infill(model, pose.numpy(), vis.numpy(), num_samples=2, seed=0, check_frames=0), out)
     # all visible: returned as is
     assert torch.equal(infill(model, pose, torch.ones(T, dtype=torch.bool))[0], pose)
 
@@ -223,3 +223,66 @@ def test_joint_loss_weight_adds_the_joint_error():
     joint = (sj * w).sum() / w.sum()
     assert joint > 0 and torch.allclose(terms["joint"], joint) and torch.allclose(loss, se6 + 2.0 * joint)
     assert torch.allclose(_residual().net.reconstruction_loss(pred, target, cond)[0], se6)
+
+
+# -- the check against slerp ---------------------------------------------------------------------------------
+def test_pseudo_gap_mask_hides_frames_beside_every_gap():
+    vis = torch.tensor([1, 1, 1, 1, 0, 0, 1, 1, 1, 1, 1, 0], dtype=torch.bool)
+    want = torch.tensor([1, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0], dtype=torch.bool)
+    assert torch.equal(pseudo_gap_mask(vis, 2), want)
+    assert torch.equal(pseudo_gap_mask(vis, 0), vis)
+    pad = torch.tensor([1] * 10 + [0, 0], dtype=torch.bool)  # padded frames are no gap
+    assert torch.equal(pseudo_gap_mask(vis & pad, 1, pad), torch.tensor([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0],
+                                                                         dtype=torch.bool))
+
+
+def _smooth_motion(T=60):
+    t = torch.arange(T, dtype=torch.float32)[:, None, None]
+    return 0.4 * torch.sin(2 * math.pi * t / 40 + torch.arange(23.0)[None, :, None] * 0.3) * torch.ones(1, 1, 3)
+
+
+def test_the_check_falls_back_to_slerp_where_the_network_is_worse(model):
+    # an untrained direct network fills smooth motion far worse than slerp: every sample is the slerp
+    pose = _smooth_motion()
+    vis = torch.ones(60, dtype=torch.bool)
+    vis[22:34] = False
+    assert not slerp_check(model, aa_to_rot6d(pose).flatten(-2), vis, 6, 1.1, window=20, context=4, lookahead=4)
+    out = infill(model, pose, vis, num_samples=2, seed=0)
+    want = slerp_infill(pose[None], vis[None])[0]
+    assert torch.allclose(out, want.expand(2, -1, -1, -1), atol=1e-5)
+    # with no check (or an unreachable margin) it is the network's own fill again
+    net = infill(model, pose, vis, num_samples=2, seed=0, check_frames=0)
+    assert not torch.allclose(net[:, ~vis], want[~vis].expand(2, -1, -1, -1), atol=1e-2)
+    assert torch.equal(infill(model, pose, vis, num_samples=2, seed=0, check_margin=1e9), net)
+
+
+def test_the_check_keeps_a_network_that_beats_slerp(monkeypatch):
+    # a "network" that decodes the true motion wins on the hidden frames and is kept
+    m = _residual(check_frames=4)
+    pose = _smooth_motion()
+    truth = aa_to_rot6d(pose).flatten(-2)
+    vis = torch.ones(60, dtype=torch.bool)
+    vis[22:34] = False
+    monkeypatch.setattr(m.net, "decode", lambda z, cond: truth[:cond["pose"].shape[1]].expand(z.shape[0], -1, -1))
+    assert slerp_check(m, truth, vis, 4, 1.0, window=60, context=0, lookahead=0)
+    out = infill(m, pose, vis, num_samples=1, seed=0, window=60, context=0, lookahead=0)
+    assert torch.allclose(aa_to_rot6d(out[0]).flatten(-2), truth, atol=1e-4)
+
+
+def test_the_test_step_reports_the_checked_metrics(model):
+    from glamr.utils.errors import UserError
+
+    b = _batch(B=4)
+    b["seq"] = torch.tensor([0, 0, 1, 1])
+    for margin, want in ((1e-9, "slerp"), (1e9, "sample")):
+        m = InfillerModule(body={"name": "skeleton"}, net=TINY, window=20, num_samples=3, check_margin=margin).eval()
+        m.load_state_dict(model.state_dict())
+        for k in m.test_metrics.values():
+            k.reset()
+        m.on_test_epoch_start()
+        m._eval_step(b, 0, "test", m.test_metrics)
+        rows = m._checked_metrics()
+        assert rows["check_fallback"] == (1.0 if want == "slerp" else 0.0)
+        assert rows["checked"] == pytest.approx(float(m.test_metrics[want].compute()), rel=1e-5)
+    with pytest.raises(UserError, match="model.check_frames=-1"):
+        InfillerModule(body={"name": "skeleton"}, net=TINY, window=20, check_frames=-1)

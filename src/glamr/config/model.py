@@ -49,6 +49,11 @@ class InfillerConfig:
     # weight of the mean squared joint-position error (m^2, body-model joints) added to the 6D pose MSE
     joint_loss_weight: float = 1.0
     num_samples: int = 5  # N of the best-of-N sample error
+    # the check against slerp (glamr.models.infiller.slerp_check): this many visible frames on each side of
+    # every gap are hidden and filled by the network and by slerp (0: no check, always the network) ...
+    check_frames: int = 6
+    # ... and the network is kept where its joint error there is at most check_margin x slerp's (else slerp)
+    check_margin: float = 1.1
     monitor: str = "val/sample_pa_mpjpe"
     # columns of a multirun's summary table (glamr.utils.sweep)
     sweep_metrics: list[str] = field(default_factory=lambda: ["test/sample_pa_mpjpe", "test/recon_pa_mpjpe",

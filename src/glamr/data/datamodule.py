@@ -13,7 +13,7 @@ Batch (B windows of T = ``window`` frames), float32 unless noted:
 ``root_orient_6d (B, T, 6)``, ``trans (B, T, 3)``, ``betas (B, K)``, ``joints (B, T, 24, 3)`` world,
 ``joints_local (B, T, 24, 3)`` (no root rotation / translation), ``vis_mask (B, T)`` bool (True = visible),
 ``pad_mask (B, T)`` bool (True = real frame; padded frames repeat the last real one), ``time (B, T)``
-(frame index in the window).
+(frame index in the window), ``seq (B,)`` int64 (the window's sequence in its split).
 """
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 __all__ = ["MotionDataModule", "WindowDataset", "KeySampler", "collate_windows", "BATCH_KEYS"]
 
 BATCH_KEYS = ("body_pose", "body_pose_6d", "root_orient", "root_orient_6d", "trans", "betas", "joints",
-              "joints_local", "vis_mask", "pad_mask", "time")
+              "joints_local", "vis_mask", "pad_mask", "time", "seq")
 _SPLIT_ID = {"train": 0, "val": 1, "test": 2}
 
 
@@ -166,6 +166,7 @@ def collate_windows(a: MotionArrays, seq: np.ndarray, start: np.ndarray, vis: np
         "vis_mask": torch.from_numpy(vis & pad),
         "pad_mask": torch.from_numpy(pad),
         "time": torch.arange(W, dtype=torch.float32).expand(B, W).contiguous(),
+        "seq": torch.from_numpy(np.asarray(seq, np.int64)),
     }
 
 

@@ -11,6 +11,13 @@ excluded; ``vis (B, T)`` True = visible, ``pad (B, T)`` True = real frame (real 
 Structure (``net.residual``): ``True`` decodes a correction added, in 6D, to the slerp of the visible frames
 (:func:`glamr.models.baselines.slerp_infill`; the correction's last layer starts at zero, so an untrained
 network is slerp); ``False`` decodes the pose itself (the paper's network).
+
+Check against slerp (``check_frames``, ``check_margin``; :func:`slerp_check`): before filling a person's
+sequence, :func:`infill` hides ``check_frames`` visible frames on each side of every gap, fills them with the
+network (prior mean) and with slerp, and keeps the network only where its joint error there is at most
+``check_margin`` times slerp's; otherwise every sample is the slerp. The test step reports both: the network
+as trained (``sample`` / ``single``) and with the check pooled over each clip's test windows (``checked`` /
+``checked_single``; ``check_fallback`` = fraction of clips that fell back).
 """
 from __future__ import annotations
 
@@ -23,6 +30,7 @@ from torch import nn
 
 from ..body import build_body_model
 from ..config import to_plain as _plain
+from ..config.model import InfillerConfig
 from ..utils.errors import UserError
 from ..geometry import aa_to_rot6d, rot6d_to_aa, rot6d_to_matrix
 from .baselines import hold_infill, slerp_infill
@@ -31,7 +39,7 @@ from .cvae import CVAE, DiagGaussian, GaussianHead
 from .module import CVAEModule
 from .metrics import WeightedMean, pa_mpjpe
 
-__all__ = ["InfillerNet", "InfillerModule", "infill", "window_split"]
+__all__ = ["InfillerNet", "InfillerModule", "infill", "window_split", "pseudo_gap_mask", "slerp_check"]
 
 log = logging.getLogger(__name__)
 
@@ -165,8 +173,9 @@ class InfillerModule(CVAEModule):
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 50,
                  default_window: int = 50, context_frac: float = 0.2, lookahead_frac: float = 0.2,
                  optimizer: dict | None = None, kl_weight: float = 1e-3, kl_free_bits: float = 0.0,
-                 kl_anneal_steps: int = 0, joint_loss_weight: float = 0.0, num_samples: int = 5, monitor: str = "val/sample_pa_mpjpe",
-                 sweep_metrics: list[str] | None = None) -> None:
+                 kl_anneal_steps: int = 0, joint_loss_weight: float = 0.0, num_samples: int = 5,
+                 check_frames: int = InfillerConfig.check_frames, check_margin: float = InfillerConfig.check_margin,
+                 monitor: str = "val/sample_pa_mpjpe", sweep_metrics: list[str] | None = None) -> None:
         super().__init__()
         body = _plain(body)
         # a net without ``residual`` (a checkpoint written before the key) is the direct network
@@ -180,9 +189,13 @@ class InfillerModule(CVAEModule):
         self.net = InfillerNet(**net, kl_weight=kl_weight, free_bits=kl_free_bits, joint_weight=joint_loss_weight)
         self.net.joints_fn = self.joints
         self.context, self.lookahead = split_context(window, context_frac, lookahead_frac)
+        if int(check_frames) < 0 or float(check_margin) <= 0:
+            raise UserError(f"model.check_frames={check_frames}, model.check_margin={check_margin}: give "
+                            "check_frames >= 0 (0: no check) and check_margin > 0")
         self.metric_names = ("recon", "sample", "single", "slerp", "hold")
         self.val_metrics = nn.ModuleDict({k: WeightedMean() for k in self.metric_names})
         self.test_metrics = nn.ModuleDict({k: WeightedMean() for k in self.metric_names})
+        self._check_rows: list[dict[str, torch.Tensor]] = []  # per test window, for the clip-pooled check
 
     def kl_scale(self, step: int) -> float:
         """KL weight factor at training step ``step``: linear from 0 to 1 over ``kl_anneal_steps`` (1 if 0)."""
@@ -198,6 +211,7 @@ class InfillerModule(CVAEModule):
 
     def on_test_epoch_start(self) -> None:
         self.net.kl_scale = 1.0
+        self._check_rows = []
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         saved = (checkpoint.get("hyper_parameters") or {}).get("net") or {}
@@ -253,11 +267,46 @@ class InfillerModule(CVAEModule):
         for k, e in errs.items():
             metrics[k].update(e, n_occ)  # pa_mpjpe is in mm
             self.log(f"{stage}/{k}_pa_mpjpe", metrics[k], on_step=False, on_epoch=True, batch_size=B)
+        if stage == "test" and int(self.hparams.check_frames) > 0 and "seq" in batch:
+            # the check's evidence per window (summed over its pseudo-gap frames), pooled per clip at the end
+            ext = pseudo_gap_mask(cond["vis"], int(self.hparams.check_frames), cond["pad"])
+            pseudo = (cond["vis"] & ~ext).to(target.dtype)
+            pcond = make_cond(target, ext, cond.get("time"), cond["pad"])
+            pnet = self.net.decode(self.net.prior(pcond).mu, pcond)
+            pe = pa_mpjpe(self.joints(torch.stack([pnet, slerp_base(pcond)]), betas), gt_j.expand(2, *gt_j.shape))
+            self._check_rows.append({
+                "seq": batch["seq"].long(), "net": (pe[0] * pseudo).sum(-1), "slerp": (pe[1] * pseudo).sum(-1),
+                "n_occ": n_occ, "sample": errs["sample"], "single": errs["single"], "base": errs["slerp"]})
 
     def on_test_epoch_end(self) -> None:
         rows = {k: float(self.test_metrics[k].compute()) for k in self.metric_names}
+        if self._check_rows:
+            rows.update(self._checked_metrics())
         if self.trainer is None or self.trainer.is_global_zero:
             print(format_table(rows, int(self.hparams.num_samples)))
+
+    def _checked_metrics(self) -> dict[str, float]:
+        """``checked`` / ``checked_single`` PA-MPJPE and ``check_fallback`` from the test windows' evidence:
+        a clip (``seq``) keeps the network where the sum of its pseudo-gap errors over the clip's windows is at
+        most ``check_margin`` x slerp's (what :func:`infill` decides on a whole sequence)."""
+        cols = {k: torch.cat([r[k] for r in self._check_rows]) for k in self._check_rows[0]}
+        self._check_rows = []
+        if self._trainer is not None and self._trainer.world_size > 1:  # every rank's windows
+            cols = {k: self.all_gather(v).flatten() for k, v in cols.items()}
+        seq = cols["seq"]
+        clips, inv = torch.unique(seq, return_inverse=True)
+        net = torch.zeros(len(clips), dtype=cols["net"].dtype).index_add_(0, inv, cols["net"])
+        slerp = torch.zeros_like(net).index_add_(0, inv, cols["slerp"])
+        keep = (net <= float(self.hparams.check_margin) * slerp)[inv]
+        w = cols["n_occ"].double()
+        out = {}
+        for name, key in (("checked", "sample"), ("checked_single", "single")):
+            e = torch.where(keep, cols[key], cols["base"]).double()
+            out[name] = float((e * w).sum() / w.sum().clamp(min=1e-12))
+            self.log(f"test/{name}_pa_mpjpe", out[name], rank_zero_only=True)
+        out["check_fallback"] = float((~(net <= float(self.hparams.check_margin) * slerp)).double().mean())
+        self.log("test/check_fallback", out["check_fallback"], rank_zero_only=True)
+        return out
 
     # -- inference ---------------------------------------------------------------------------------
     def infill(self, body_pose: Any, vis_mask: Any, num_samples: int = 1, **kwargs: Any) -> torch.Tensor:
@@ -269,9 +318,12 @@ def format_table(rows: dict[str, float], num_samples: int) -> str:
     """The infiller's evaluation table (PA-MPJPE in mm on occluded frames)."""
     names = {"recon": "CVAE reconstruction (posterior z)", "sample": f"CVAE best-of-{num_samples} (prior z)",
              "single": "CVAE one sample (prior z)",
-             "slerp": "baseline: slerp interpolation", "hold": "baseline: hold last visible"}
+             "slerp": "baseline: slerp interpolation", "hold": "baseline: hold last visible",
+             "checked": f"checked against slerp, best-of-{num_samples}", "checked_single": "checked, one sample"}
     lines = ["PA-MPJPE on occluded frames (mm)", "-" * 48]
-    lines += [f"{names[k]:<38}{v:10.1f}" for k, v in rows.items()]
+    lines += [f"{names[k]:<38}{v:10.1f}" for k, v in rows.items() if k in names]
+    if "check_fallback" in rows:
+        lines.append(f"{'clips that fell back to slerp':<38}{100 * rows['check_fallback']:9.0f}%")
     return "\n".join(lines)
 
 
@@ -297,10 +349,73 @@ def window_split(T: int, window: int, context: int, lookahead: int) -> list[tupl
     return steps
 
 
+def pseudo_gap_mask(vis: torch.Tensor, frames: int, pad: torch.Tensor | None = None) -> torch.Tensor:
+    """``vis (..., T)`` with ``frames`` more frames hidden on each side of every gap (invisible real frames).
+
+    The frames hidden here are visible, so a fill of the returned mask can be scored on them (``vis & ~out``).
+    """
+    hid = ~vis if pad is None else (~vis & pad)
+    out = vis.clone()
+    for s in range(1, int(frames) + 1):
+        out[..., :-s] &= ~hid[..., s:]  # frames before a gap
+        out[..., s:] &= ~hid[..., :-s]  # frames after a gap
+    return out
+
+
+@torch.no_grad()
+def slerp_check(model: "InfillerModule", x6: torch.Tensor, vis: torch.Tensor, frames: int, margin: float,
+                **windows: int) -> bool:
+    """Whether the network fills this sequence at least about as well as slerp (True: keep the network).
+
+    ``x6 (T, 138)`` 6D pose (visible frames used), ``vis (T,)``. ``frames`` visible frames on each side of
+    every gap are hidden and filled by the sliding-window network (prior mean; ``windows``: ``window``,
+    ``context``, ``lookahead``) and by slerp; the network is kept where the summed per-frame PA-MPJPE of its
+    joints there is at most ``margin`` x slerp's (also where no frame can be hidden).
+    """
+    ext = pseudo_gap_mask(vis, frames)
+    scored = vis & ~ext
+    if not bool(scored.any()) or not bool(ext.any()):
+        return True
+    x = torch.where(ext[:, None], x6, torch.zeros_like(x6))[None]
+    net = _fill_windows(model.net, x, ext, mean=True, generator=None, **windows)[0]
+    base = slerp_base(make_cond(x6[None], ext[None]))[0]
+    j = model.joints(torch.stack([net, base, x6])[:, scored], None)
+    e = pa_mpjpe(j[:2], j[2:].expand(2, *j.shape[1:])).sum(-1)
+    return bool(e[0] <= float(margin) * e[1])
+
+
+def _fill_windows(net: "InfillerNet", x6: torch.Tensor, vis: torch.Tensor, *, window: int, context: int,
+                  lookahead: int, mean: bool, generator: torch.Generator | None) -> torch.Tensor:
+    """The autoregressive sliding-window fill of ``x6 (S, T, 138)`` (zeros on invisible frames) in place."""
+    T = x6.shape[1]
+    S = x6.shape[0]
+    known = vis.clone()
+    was_training = net.training
+    net.eval()
+    try:
+        for a, f0, f1 in window_split(T, window, context, lookahead):
+            if bool(vis[f0:f1].all()):
+                known[f0:f1] = True
+                continue
+            b = min(a + window, T)
+            k = known[a:b].unsqueeze(0).expand(S, -1)
+            cond = make_cond(x6[:, a:b], k)
+            p = net.prior(cond)
+            z = p.mu if mean else p.rsample(generator=generator)
+            y = net.decode(z, cond)  # (S, b - a, 138)
+            fill = (~vis[f0:f1])[None, :, None]
+            x6[:, f0:f1] = torch.where(fill, y[:, f0 - a:f1 - a], x6[:, f0:f1])
+            known[f0:f1] = True
+    finally:
+        net.train(was_training)
+    return x6
+
+
 @torch.no_grad()
 def infill(model: Any, body_pose: Any, vis_mask: Any, num_samples: int = 1, *, window: int | None = None,
            context: int | None = None, lookahead: int | None = None, mean: bool = False,
-           generator: torch.Generator | None = None, seed: int | None = None) -> torch.Tensor:
+           generator: torch.Generator | None = None, seed: int | None = None,
+           check_frames: int | None = None, check_margin: float | None = None) -> torch.Tensor:
     """Infill the invisible frames of a body-pose sequence of any length.
 
     Args:
@@ -313,6 +428,9 @@ def infill(model: Any, body_pose: Any, vis_mask: Any, num_samples: int = 1, *, w
             (``window`` and ``round(0.2 * window)``). ``context = lookahead = 0`` is allowed.
         mean: decode the prior mean instead of sampling (deterministic).
         generator / seed: RNG of the latent samples.
+        check_frames, check_margin: the check against slerp (:func:`slerp_check`); default: the model's
+            ``check_frames`` / ``check_margin`` (an :class:`InfillerModule`; a bare net is not checked).
+            Where the network fails the check, every sample is the slerp of the visible frames.
     Returns:
         ``(num_samples, T, 23, 3)`` axis-angle, float32, on the model's device; visible frames are the input
         values unchanged.
@@ -343,25 +461,15 @@ def infill(model: Any, body_pose: Any, vis_mask: Any, num_samples: int = 1, *, w
     if generator is None and seed is not None:
         generator = torch.Generator(device="cpu").manual_seed(seed)
     x6 = aa_to_rot6d(pose).reshape(T, POSE_DIM)
-    x6 = torch.where(vis[:, None], x6, torch.zeros_like(x6)).unsqueeze(0).repeat(S, 1, 1)  # (S, T, 138)
-    known = vis.clone()
-    was_training = net.training
-    net.eval()
-    try:
-        for a, f0, f1 in window_split(T, window, context, lookahead):
-            if bool(vis[f0:f1].all()):
-                known[f0:f1] = True
-                continue
-            b = min(a + window, T)
-            k = known[a:b].unsqueeze(0).expand(S, -1)
-            cond = make_cond(x6[:, a:b], k)
-            p = net.prior(cond)
-            z = p.mu if mean else p.rsample(generator=generator)
-            y = net.decode(z, cond)  # (S, b - a, 138)
-            fill = (~vis[f0:f1])[None, :, None]
-            x6[:, f0:f1] = torch.where(fill, y[:, f0 - a:f1 - a], x6[:, f0:f1])
-            known[f0:f1] = True
-    finally:
-        net.train(was_training)
+    x6 = torch.where(vis[:, None], x6, torch.zeros_like(x6))
+    windows = dict(window=window, context=context, lookahead=lookahead)
+    module = isinstance(model, InfillerModule)
+    frames = int(model.hparams.check_frames if module and check_frames is None else check_frames or 0)
+    margin = float(model.hparams.check_margin if module and check_margin is None else check_margin or 1.0)
+    if frames > 0 and module and not slerp_check(model, x6, vis, frames, margin, **windows):
+        base = slerp_base(make_cond(x6[None], vis[None]))[0]
+        filled = rot6d_to_aa(base.reshape(T, NUM_POSE_JOINTS, 6)).unsqueeze(0).expand(S, -1, -1, -1)
+        return torch.where(vis[None, :, None, None], out, filled)
+    x6 = _fill_windows(net, x6.unsqueeze(0).repeat(S, 1, 1), vis, mean=mean, generator=generator, **windows)
     filled = rot6d_to_aa(x6.reshape(S, T, NUM_POSE_JOINTS, 6))
     return torch.where(vis[None, :, None, None], out, filled)
