@@ -146,12 +146,11 @@ def chain_cameras(T_c2w: torch.Tensor, cam_rel: torch.Tensor, cam_rel_w: torch.T
 #: implied camera's yaw (rad) and centre (m) scatter about the camera's (the estimator's per-frame orientation
 #: and depth error); the camera's frame-to-frame change of yaw and centre; and the frame-to-frame change of one
 #: person's placement error (the predictor's heading and position drift).
-CONSENSUS_SIGMA = {"yaw": 0.1, "pos": 0.3, "cam_yaw": 0.01, "cam_pos": 0.05, "drift_yaw": 0.01, "drift_pos": 0.01,
-                   "drift_yaw_hidden": 0.01, "drift_pos_hidden": 0.01}
+CONSENSUS_SIGMA = {"yaw": 0.1, "pos": 0.3, "cam_yaw": 0.01, "cam_pos": 0.05, "drift_yaw": 0.01, "drift_pos": 0.01}
 
 
 def _smooth_split(obs: list[tuple[torch.Tensor, torch.Tensor]], F: int, s_obs: float, s_cam: float,
-                  s_drift: float, s_drift_hidden: float | None = None) -> torch.Tensor:
+                  s_drift: float) -> torch.Tensor:
     """Least squares ``x (F, D)`` (float64): per person, observations ``y (n, D)`` on frames ``f (n,)`` of
     ``x_t + a_t`` with that person's own offset ``a`` (over the span of ``f``); ``x`` and every ``a`` penalised on
     their first differences (scales ``s_cam``, ``s_drift``), every ``a`` weakly towards zero (which fixes the
@@ -172,10 +171,9 @@ def _smooth_split(obs: list[tuple[torch.Tensor, torch.Tensor]], F: int, s_obs: f
             rows.append(len(rhs)), cols.append(c), vals.append(v)
         rhs.append(b)
 
-    def smooth(base: int, lo: int, hi: int, scale: float, seen: set[int] | None = None):
+    def smooth(base: int, lo: int, hi: int, scale: float):
         for t in range(lo, hi):
-            sc = scale if seen is None or (t in seen and t + 1 in seen) else s_drift_hidden
-            add([(base + t, -1 / sc), (base + t + 1, 1 / sc)], zero)
+            add([(base + t, -1 / scale), (base + t + 1, 1 / scale)], zero)
 
     smooth(0, 0, F - 1, s_cam)
     n_var = F
@@ -185,7 +183,7 @@ def _smooth_split(obs: list[tuple[torch.Tensor, torch.Tensor]], F: int, s_obs: f
         n_var += hi - lo + 1
         for t, v in zip(f.tolist(), y.double().numpy()):
             add([(t, 1 / s_obs), (base + t, 1 / s_obs)], v / s_obs)
-        smooth(base, lo, hi, s_drift, None if s_drift_hidden in (None, s_drift) else set(f.tolist()))
+        smooth(base, lo, hi, s_drift)
         for t in range(lo, hi + 1):
             add([(base + t, 1e-3 / s_obs)], zero)
     A = sp.csr_matrix((vals, (rows, cols)), shape=(len(rhs), n_var))
@@ -224,7 +222,7 @@ def consensus_cameras(C_implied: torch.Tensor, vis: torch.Tensor, P_global: torc
         y = torch.as_tensor(np.unwrap(axis(C_implied[k, f, :3, :3].double()).numpy()))
         y = y + 2 * math.pi * torch.round((ref_yaw[f[0]] - y[0]) / (2 * math.pi))  # the branch of Eq. 1's yaw
         obs.append((f, y[:, None]))
-    theta = _smooth_split(obs, F, S["yaw"], S["cam_yaw"], S["drift_yaw"], S["drift_yaw_hidden"])[:, 0]
+    theta = _smooth_split(obs, F, S["yaw"], S["cam_yaw"], S["drift_yaw"])[:, 0]
     R = rot_z(theta) @ tilt
     obs = []
     for k in range(P):
@@ -233,5 +231,5 @@ def consensus_cameras(C_implied: torch.Tensor, vis: torch.Tensor, P_global: torc
             continue
         centre = P_global[k, f, :3, 3].double() - (R[f] @ P_cam[k, f, :3, 3].double()[..., None])[..., 0]
         obs.append((f, centre))
-    pos = _smooth_split(obs, F, S["pos"], S["cam_pos"], S["drift_pos"], S["drift_pos_hidden"])
+    pos = _smooth_split(obs, F, S["pos"], S["cam_pos"], S["drift_pos"])
     return make_transform(R, pos).to(C_eq1.dtype)
