@@ -1,6 +1,7 @@
 """Synthetic motion: determinism, world conventions, variety, foot contact."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -114,3 +115,24 @@ def test_planted_feet_keep_their_yaw_through_turns(seqs):
     foot, head = np.degrees(np.concatenate(foot_rate).mean()), np.degrees(np.concatenate(heading_rate).mean())
     print(f"stance-foot yaw rate {foot:.1f} deg/s, pelvis yaw rate {head:.1f} deg/s")
     assert foot < 5.0 and head > 3 * foot
+
+
+def test_regenerate_turning_adds_the_turn_to_the_plan():
+    from glamr.data.synthetic import regenerate_turning
+    from glamr.geometry import aa_to_matrix, heading_angle
+
+    for frames in (150, (120, 160)):
+        m = generate_motion(2, frames, seed=11)[1]
+        same = regenerate_turning(m, np.zeros(m.num_frames))
+        np.testing.assert_array_equal(same.body_pose, m.body_pose)
+        np.testing.assert_array_equal(same.trans, m.trans)
+    rate = 0.6  # rad/s, over 150 frames at 30 fps: 3 rad more
+    turned = regenerate_turning(m, np.full(m.num_frames, rate))
+    def h(s):
+        return np.unwrap(heading_angle(aa_to_matrix(torch.as_tensor(s.root_orient, dtype=torch.float64))).numpy())
+    extra = (h(turned) - h(turned)[0]) - (h(m) - h(m)[0])
+    assert abs(extra[-1] - rate * (m.num_frames - 1) / 30.0) < 0.15
+    assert np.abs(turned.body_pose - m.body_pose).max() > 0.01  # the body turns too (feet, spine, lean)
+    np.testing.assert_array_equal(turned.betas, m.betas)
+    other = dataclasses.replace(m, meta={})
+    assert regenerate_turning(other, np.zeros(m.num_frames)) is None

@@ -296,3 +296,32 @@ def test_summary_reports_the_distributions(cfg_factory, capsys):
     assert capsys.readouterr().out.strip() == text
     assert main([str(folder / "nothing")]) == 2
     assert "no scene .npz files" in capsys.readouterr().err
+
+
+def test_steered_procedural_people_turn_their_bodies(cfg_factory, monkeypatch):
+    """Steering a procedural walker makes its motion again with the turn in its own plan: the body turns with
+    the path (what the trajectory predictor reads), the path and heading stay those of the steered path."""
+    import glamr.scenes.synthetic as synth
+    from glamr.data.synthetic import generate_motion
+    from glamr.geometry import heading_angle
+
+    cfg = cfg_factory("evaluate", ["dataset.track_span=scene", "dataset.camera.jitter_prob=0.0", "results=unused",
+                                   "dataset.camera.modes=[pan]", "dataset.camera.person_range=[2.0,5.0]"])
+    motions = generate_motion(2, 450, seed=4)
+    body = SkeletonBodyModel()
+    turned = generate_scene(motions, "t", cfg.dataset, body, np.random.default_rng(3), num_frames=450)
+    monkeypatch.setattr(synth, "_turn_bodies", lambda steered, placed, motions, body: steered)
+    rigid = generate_scene(motions, "t", cfg.dataset, body, np.random.default_rng(3), num_frames=450)
+    assert max(turned.meta["steered_deg"]) > 30
+
+    def heading(p):
+        return heading_angle(aa_to_matrix(torch.as_tensor(p.gt_root_orient, dtype=torch.float64))).numpy()
+
+    for a, b, deg in zip(turned.persons, rigid.persons, turned.meta["steered_deg"]):
+        if deg == 0.0:
+            np.testing.assert_array_equal(a.gt_body_pose, b.gt_body_pose)
+            continue
+        assert np.abs(a.gt_body_pose - b.gt_body_pose).max() > 0.05  # rigid steering kept the pose
+        assert np.abs(a.gt_trans[:, :2] - b.gt_trans[:, :2]).max() < 1.0
+        dh = np.angle(np.exp(1j * (heading(a) - heading(b))))
+        assert np.degrees(np.median(np.abs(dh))) < 10.0

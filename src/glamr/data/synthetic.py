@@ -35,7 +35,7 @@ from ..body import BodyModel, SkeletonBodyModel
 from .record import MotionSequence
 from .resample import slerp_rotvec, torch_threads, true_runs
 
-__all__ = ["generate_motion", "ACTIVITIES", "GRAVITY"]
+__all__ = ["generate_motion", "regenerate_turning", "ACTIVITIES", "GRAVITY"]
 
 GRAVITY = 9.81
 ACTIVITIES = ("idle", "walk", "run", "sidestep", "turn", "jump")
@@ -166,7 +166,8 @@ def _leg(phase: np.ndarray, duty: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return s, lift, stance, weight, u
 
 
-def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, name: str) -> MotionSequence:
+def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, name: str,
+                extra_turn: np.ndarray | None = None) -> MotionSequence:
     dt = 1.0 / fps
     t = np.arange(T) * dt
     segs = _plan(rng, T, fps)
@@ -219,6 +220,8 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
     sdir_c, sdir_s = (gaussian_filter1d(x, sig, mode="nearest") for x in (sdir_c, sdir_s))
     duty, freq = (gaussian_filter1d(x, sig, mode="nearest") for x in (duty, freq))
     turn = gaussian_filter1d(turn, 0.5 * fps, mode="nearest")
+    if extra_turn is not None:  # a heading rate (rad/s) laid over the plan's, with every turn cue it brings
+        turn = turn + np.asarray(extra_turn, np.float64)[:T]
     gait = gait * (1.0 - np.clip(gaussian_filter1d(jumping, 0.08 * fps, mode="nearest") * 1.5, 0, 1))
     arm_up = gaussian_filter1d(arm_up, 0.05 * fps, mode="nearest")
     direction = np.arctan2(sdir_s, sdir_c)
@@ -388,6 +391,25 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
     )
 
 
+def regenerate_turning(seq: MotionSequence, extra_turn: np.ndarray, body: BodyModel | None = None
+                       ) -> MotionSequence | None:
+    """``seq`` (a :func:`generate_motion` sequence, its ``meta["procedural"]`` = ``[seed, index]``) made again
+    with the heading rate ``extra_turn (T,)`` (rad/s) added to its plan's: the same plan, style and shape, the
+    path turned by the integral of ``extra_turn``, and the body turning as it does in the generator's own turns
+    (stance foot held, swing foot and spine leading, lean into the turn). None for other motion."""
+    key = (seq.meta or {}).get("procedural")
+    if key is None:
+        return None
+    body = body if body is not None else SkeletonBodyModel()
+    rng = np.random.default_rng([int(key[0]), int(key[1])])
+    if key[2] is not None:  # the length draw of generate_motion, repeated so the plan's draws line up
+        rng.integers(key[2][0], key[2][1] + 1)
+    with torch_threads(1):
+        out = _one_motion(rng, seq.num_frames, seq.fps, body, seq.name, extra_turn=extra_turn)
+    out.meta["procedural"] = list(key)
+    return out
+
+
 def generate_motion(num_sequences: int, num_frames: int | tuple[int, int] = 300, seed: int = 0,
                     body: BodyModel | None = None, fps: float = 30.0, prefix: str = "synthetic",
                     start_index: int = 0) -> list[MotionSequence]:
@@ -407,5 +429,9 @@ def generate_motion(num_sequences: int, num_frames: int | tuple[int, int] = 300,
         for i in range(num_sequences):
             rng = np.random.default_rng([int(seed), int(start_index + i)])
             T = int(num_frames) if np.isscalar(num_frames) else int(rng.integers(num_frames[0], num_frames[1] + 1))
-            out.append(_one_motion(rng, max(T, 2), fps, body, f"{prefix}_{start_index + i:05d}"))
+            m = _one_motion(rng, max(T, 2), fps, body, f"{prefix}_{start_index + i:05d}")
+            # how to make it again: its RNG key, and the length range it drew from (None: fixed length)
+            m.meta["procedural"] = [int(seed), int(start_index + i),
+                                    None if np.isscalar(num_frames) else [int(num_frames[0]), int(num_frames[1])]]
+            out.append(m)
     return out

@@ -19,7 +19,9 @@ nearer than ``lo + band`` turns until heading within 30 degrees of straight away
 the range)); and, before all of these, a walker who would pass nearer than the dataset's ``min_distance``
 (pelvis to pelvis) to someone within ``AVOID_SECONDS`` turns away from them, to the side they already pass on,
 so people walk round each other rather than through. Turning rotates the rest of the person's path and their
-root orientation about the vertical through the pelvis, the body pose is kept: paths bend, nothing jumps. A
+root orientation about the vertical through the pelvis, the body pose is kept: paths bend, nothing jumps
+(:mod:`glamr.scenes.synthetic` then makes procedural motion again with the turn in its own plan, so the body
+turns as well; ``meta["steer_psi"]`` is the per-frame angle). A
 person standing still is not moved, so someone the camera leaves behind leaves the view. ``person_range:
 null``: everyone walks their motion unchanged.
 """
@@ -220,7 +222,8 @@ def simulate(motions: Sequence[MotionSequence], starts: Sequence[int], j0s: Sequ
         out.append(MotionSequence(name=m.name, source=m.source, fps=m.fps,
                                   root_orient=matrix_to_aa(R).numpy().astype(np.float32), body_pose=m.body_pose,
                                   trans=(pel[i, sl] - j0).astype(np.float32), betas=m.betas, gender=m.gender,
-                                  meta={**m.meta, "steered_deg": float(np.degrees(np.abs(psi[i, sl]).max()))}))
+                                  meta={**m.meta, "steered_deg": float(np.degrees(np.abs(psi[i, sl]).max())),
+                                        "steer_psi": psi[i, sl].copy()}))
     return out, pos, look
 
 

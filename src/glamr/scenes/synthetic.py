@@ -51,7 +51,28 @@ def transform_motion(seq: MotionSequence, yaw: float, offset: np.ndarray, pelvis
     ro = (Rotation.from_matrix(Rz) * Rotation.from_rotvec(np.asarray(seq.root_orient, np.float64))).as_rotvec()
     return MotionSequence(name=seq.name, source=seq.source, fps=seq.fps, root_orient=ro.astype(np.float32),
                           body_pose=seq.body_pose, trans=(new_pelvis - pelvis_rest).astype(np.float32),
-                          betas=seq.betas, gender=seq.gender, meta=dict(seq.meta))
+                          betas=seq.betas, gender=seq.gender,
+                          meta={**seq.meta, "placement": [float(yaw), float(offset[0]), float(offset[1])]})
+
+
+def _turn_bodies(steered, placed, motions, body):
+    """The steered procedural motions made again with the steering as part of their own plan
+    (:func:`glamr.data.synthetic.regenerate_turning`), placed as before: the body turns as the path does.
+    Other motion (e.g. BVH clips) keeps the rigid steering of :func:`glamr.scenes.camera_path.simulate`."""
+    from ..data.synthetic import regenerate_turning
+
+    out = []
+    for m, mp, m0 in zip(steered, placed, motions):
+        psi = m.meta.get("steer_psi")
+        regen = None if m is mp or psi is None else regenerate_turning(m0, np.gradient(psi) * m.fps, body)
+        if regen is None:
+            out.append(m)
+            continue
+        yaw, ox, oy = mp.meta["placement"]
+        turned = transform_motion(regen, yaw, np.array([ox, oy]), _pelvis_rest(body, m0.betas))
+        turned.meta["steered_deg"] = m.meta["steered_deg"]
+        out.append(turned)
+    return out
 
 
 def _pelvis_rest(body: torch.nn.Module, betas: np.ndarray) -> np.ndarray:
@@ -117,6 +138,7 @@ def generate_scene(
         plan = camera_plan(cfg.camera, rng, fps, F, len(placed))
         steered, cam_pos, cam_look = simulate(placed, starts, j0s, F, plan, cfg.camera, fps,
                                               clearance=float(cfg.min_distance))
+        steered = _turn_bodies(steered, placed, motions, body)
         T_w2c, jitter = add_jitter(cam_pos, cam_look, cfg.camera, rng, fps)
         joints = [jb if m is mp else _joints(body, m) for m, mp, jb in zip(steered, placed, base_joints)]
         views = _views(steered, starts, joints, T_w2c, K, cfg, rng, fps)
