@@ -134,5 +134,8 @@ def test_regenerate_turning_adds_the_turn_to_the_plan():
     assert abs(extra[-1] - rate * (m.num_frames - 1) / 30.0) < 0.15
     assert np.abs(turned.body_pose - m.body_pose).max() > 0.01  # the body turns too (feet, spine, lean)
     np.testing.assert_array_equal(turned.betas, m.betas)
+    prefix = regenerate_turning(m.slice(0, 90), np.zeros(90))  # a prefix is made again as a prefix
+    np.testing.assert_array_equal(prefix.body_pose, m.body_pose[:90])
+    assert "procedural" not in m.slice(5, 90).meta  # any other slice cannot be
     other = dataclasses.replace(m, meta={})
     assert regenerate_turning(other, np.zeros(m.num_frames)) is None

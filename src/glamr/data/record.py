@@ -40,10 +40,13 @@ class MotionSequence:
         return int(self.root_orient.shape[0])
 
     def slice(self, start: int, stop: int) -> "MotionSequence":
+        meta = dict(self.meta)
+        if start != 0:  # a procedural motion can be made again (glamr.data.synthetic) as a prefix only
+            meta.pop("procedural", None)
         return MotionSequence(
             name=self.name, source=self.source, fps=self.fps,
             root_orient=self.root_orient[start:stop], body_pose=self.body_pose[start:stop],
-            trans=self.trans[start:stop], betas=self.betas, gender=self.gender, meta=dict(self.meta),
+            trans=self.trans[start:stop], betas=self.betas, gender=self.gender, meta=meta,
         )
 
 

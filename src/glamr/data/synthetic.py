@@ -393,10 +393,11 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
 
 def regenerate_turning(seq: MotionSequence, extra_turn: np.ndarray, body: BodyModel | None = None
                        ) -> MotionSequence | None:
-    """``seq`` (a :func:`generate_motion` sequence, its ``meta["procedural"]`` = ``[seed, index]``) made again
-    with the heading rate ``extra_turn (T,)`` (rad/s) added to its plan's: the same plan, style and shape, the
-    path turned by the integral of ``extra_turn``, and the body turning as it does in the generator's own turns
-    (stance foot held, swing foot and spine leading, lean into the turn). None for other motion."""
+    """``seq`` (a :func:`generate_motion` sequence or a prefix of one; ``meta["procedural"]`` = ``[seed, index,
+    length range, length]``) made again with the heading rate ``extra_turn (T,)`` (rad/s) added to its plan's:
+    the same plan, style and shape, the path turned by the integral of ``extra_turn``, and the body turning as it
+    does in the generator's own turns (stance foot held, swing foot and spine leading, lean into the turn).
+    None for other motion."""
     key = (seq.meta or {}).get("procedural")
     if key is None:
         return None
@@ -404,10 +405,14 @@ def regenerate_turning(seq: MotionSequence, extra_turn: np.ndarray, body: BodyMo
     rng = np.random.default_rng([int(key[0]), int(key[1])])
     if key[2] is not None:  # the length draw of generate_motion, repeated so the plan's draws line up
         rng.integers(key[2][0], key[2][1] + 1)
+    T = int(key[3])
+    extra = np.zeros(T)
+    n = min(seq.num_frames, T)
+    extra[:n] = np.asarray(extra_turn, np.float64)[:n]
     with torch_threads(1):
-        out = _one_motion(rng, seq.num_frames, seq.fps, body, seq.name, extra_turn=extra_turn)
+        out = _one_motion(rng, T, seq.fps, body, seq.name, extra_turn=extra)
     out.meta["procedural"] = list(key)
-    return out
+    return out.slice(0, seq.num_frames) if seq.num_frames < T else out
 
 
 def generate_motion(num_sequences: int, num_frames: int | tuple[int, int] = 300, seed: int = 0,
@@ -430,8 +435,9 @@ def generate_motion(num_sequences: int, num_frames: int | tuple[int, int] = 300,
             rng = np.random.default_rng([int(seed), int(start_index + i)])
             T = int(num_frames) if np.isscalar(num_frames) else int(rng.integers(num_frames[0], num_frames[1] + 1))
             m = _one_motion(rng, max(T, 2), fps, body, f"{prefix}_{start_index + i:05d}")
-            # how to make it again: its RNG key, and the length range it drew from (None: fixed length)
+            # how to make it again: its RNG key, the length range it drew from (None: fixed length), its length
             m.meta["procedural"] = [int(seed), int(start_index + i),
-                                    None if np.isscalar(num_frames) else [int(num_frames[0]), int(num_frames[1])]]
+                                    None if np.isscalar(num_frames) else [int(num_frames[0]), int(num_frames[1])],
+                                    max(T, 2)]
             out.append(m)
     return out
