@@ -310,7 +310,7 @@ def test_steered_procedural_people_turn_their_bodies(cfg_factory, monkeypatch):
     motions = generate_motion(2, 450, seed=4)
     body = SkeletonBodyModel()
     turned = generate_scene(motions, "t", cfg.dataset, body, np.random.default_rng(3), num_frames=450)
-    monkeypatch.setattr(synth, "_turn_bodies", lambda steered, placed, motions, body: steered)
+    monkeypatch.setattr(synth, "_turn_bodies", lambda steered, placed, motions, body, j0s: steered)
     rigid = generate_scene(motions, "t", cfg.dataset, body, np.random.default_rng(3), num_frames=450)
     assert max(turned.meta["steered_deg"]) > 30
 

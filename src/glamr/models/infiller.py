@@ -297,14 +297,14 @@ class InfillerModule(CVAEModule):
         clips, inv = torch.unique(seq, return_inverse=True)
         net = torch.zeros(len(clips), dtype=cols["net"].dtype).index_add_(0, inv, cols["net"])
         slerp = torch.zeros_like(net).index_add_(0, inv, cols["slerp"])
-        keep = (net <= float(self.hparams.check_margin) * slerp)[inv]
+        kept = net <= float(self.hparams.check_margin) * slerp  # per clip
         w = cols["n_occ"].double()
         out = {}
         for name, key in (("checked", "sample"), ("checked_single", "single")):
-            e = torch.where(keep, cols[key], cols["base"]).double()
+            e = torch.where(kept[inv], cols[key], cols["base"]).double()
             out[name] = float((e * w).sum() / w.sum().clamp(min=1e-12))
             self.log(f"test/{name}_pa_mpjpe", out[name], rank_zero_only=True)
-        out["check_fallback"] = float((~(net <= float(self.hparams.check_margin) * slerp)).double().mean())
+        out["check_fallback"] = float((~kept).double().mean())
         self.log("test/check_fallback", out["check_fallback"], rank_zero_only=True)
         return out
 

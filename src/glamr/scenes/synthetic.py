@@ -55,21 +55,21 @@ def transform_motion(seq: MotionSequence, yaw: float, offset: np.ndarray, pelvis
                           meta={**seq.meta, "placement": [float(yaw), float(offset[0]), float(offset[1])]})
 
 
-def _turn_bodies(steered, placed, motions, body):
+def _turn_bodies(steered, placed, motions, body, j0s):
     """The steered procedural motions made again with the steering as part of their own plan
     (:func:`glamr.data.synthetic.regenerate_turning`), placed as before: the body turns as the path does.
     Other motion (e.g. BVH clips) keeps the rigid steering of :func:`glamr.scenes.camera_path.simulate`."""
     from ..data.synthetic import regenerate_turning
 
     out = []
-    for m, mp, m0 in zip(steered, placed, motions):
+    for m, mp, m0, j0 in zip(steered, placed, motions, j0s):
         psi = m.meta.get("steer_psi")
         regen = None if m is mp or psi is None else regenerate_turning(m0, np.gradient(psi) * m.fps, body)
         if regen is None:
             out.append(m)
             continue
         yaw, ox, oy = mp.meta["placement"]
-        turned = transform_motion(regen, yaw, np.array([ox, oy]), _pelvis_rest(body, m0.betas))
+        turned = transform_motion(regen, yaw, np.array([ox, oy]), j0)
         turned.meta["steered_deg"] = m.meta["steered_deg"]
         out.append(turned)
     return out
@@ -138,7 +138,7 @@ def generate_scene(
         plan = camera_plan(cfg.camera, rng, fps, F, len(placed))
         steered, cam_pos, cam_look = simulate(placed, starts, j0s, F, plan, cfg.camera, fps,
                                               clearance=float(cfg.min_distance))
-        steered = _turn_bodies(steered, placed, motions, body)
+        steered = _turn_bodies(steered, placed, motions, body, j0s)
         T_w2c, jitter = add_jitter(cam_pos, cam_look, cfg.camera, rng, fps)
         joints = [jb if m is mp else _joints(body, m) for m, mp, jb in zip(steered, placed, base_joints)]
         views = _views(steered, starts, joints, T_w2c, K, cfg, rng, fps)
