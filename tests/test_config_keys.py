@@ -351,6 +351,26 @@ def test_check_frames_and_margin_decide_the_fallback_to_slerp(cfg_factory):
     assert m3.hparams.check_frames == 3
 
 
+def test_best_of_and_its_weight_change_the_training_loss(cfg_factory):
+    from test_models_infiller import _batch
+
+    losses = {}
+    for ov in ([], ["model.best_of=3"], ["model.best_of=3", "model.best_of_weight=2.0"]):
+        cfg, m = _tiny_model(cfg_factory, "infiller", ov)
+        torch.nn.init.normal_(m.net.dec_out.net[-1].weight, std=0.1)  # a correction that depends on z
+        m.train()
+        cond, target = m.batch_cond(_batch())
+        torch.manual_seed(4)
+        out = m.net(cond, target)
+        losses[tuple(ov)] = (out.loss, out.terms.get("best_of"))
+    assert (cfg.model.best_of, cfg.model.best_of_weight) == (3, 2.0)
+    assert losses[()][1] is None
+    one, two = losses[("model.best_of=3",)], losses[("model.best_of=3", "model.best_of_weight=2.0")]
+    assert torch.allclose(one[1], two[1]) and float(one[1]) > 0
+    assert torch.allclose(one[0] - losses[()][0], one[1], atol=1e-5)  # same draws: the term with weight 1
+    assert torch.allclose(two[0] - losses[()][0], 2.0 * two[1], atol=1e-5)
+
+
 def test_traj_pred_kl_weight_reaches_the_net(cfg_factory):
     _, m = _tiny_model(cfg_factory, "traj_pred", ["model.kl_weight=0.25"])
     assert m.net.kl_weight == 0.25

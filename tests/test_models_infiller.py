@@ -9,7 +9,7 @@ import torch
 from glamr.geometry import aa_to_rot6d
 from glamr.geometry import nearest_visible
 from glamr.models.baselines import hold_infill, slerp_infill
-from glamr.models.infiller import InfillerModule, infill, pseudo_gap_mask, slerp_check, window_split
+from glamr.models.infiller import InfillerModule, infill, keeps_network, pseudo_gap_mask, slerp_check, window_split
 
 torch.set_num_threads(1)
 
@@ -225,6 +225,68 @@ def test_joint_loss_weight_adds_the_joint_error():
     assert torch.allclose(_residual().net.reconstruction_loss(pred, target, cond)[0], se6)
 
 
+def _spread(m):
+    """A residual infiller whose correction depends on the latent (the untrained one is slerp whatever z is)."""
+    torch.manual_seed(1)
+    torch.nn.init.normal_(m.net.dec_out.net[-1].weight, std=0.1)
+    return m
+
+
+def test_best_of_scores_the_best_prior_sample_of_each_window():
+    m = _spread(_residual(best_of=4, joint_loss_weight=1.5))  # eval mode: no dropout in the comparison
+    cond, target = m.batch_cond(_batch())
+    torch.manual_seed(5)
+    bom = m.net.best_of_loss(cond, target)
+    torch.manual_seed(5)
+    z = m.net.prior(cond).rsample(4)  # (K, B, Z), the same draws
+    rows = []
+    for k in range(4):
+        loss_k = [m.net.reconstruction_loss(m.net.decode(z[k, b:b + 1], {n: v[b:b + 1] for n, v in cond.items()}),
+                                            target[b:b + 1], {n: v[b:b + 1] for n, v in cond.items()})[0]
+                  for b in range(target.shape[0])]
+        rows.append(torch.stack(loss_k))
+    per = torch.stack(rows)  # (K, B) each window's loss for each sample
+    assert torch.allclose(bom, per.amin(0).mean(), atol=1e-6)
+    assert bom < per.mean() - 1e-6  # the samples differ; the best is below their mean
+    # the training loss carries it with its weight (the same draws: the posterior's sample, then the K prior
+    # samples); evaluation and best_of=0 do not
+    from glamr.models.cvae import CVAE
+
+    m.net.best_of_weight = 0.5
+    m.train()
+    torch.manual_seed(2)
+    out = m.net(cond, target)
+    torch.manual_seed(2)
+    base = CVAE.forward(m.net, cond, target)
+    bom2 = m.net.best_of_loss(cond, target)
+    assert torch.allclose(out.terms["best_of"], bom2) and torch.allclose(out.loss, base.loss + 0.5 * bom2, atol=1e-6)
+    assert float(out.terms["best_of"]) > 0
+    m.eval()
+    assert "best_of" not in m.net(cond, target).terms
+    m0 = _residual()
+    m0.train()
+    assert "best_of" not in m0.net(cond, target).terms
+
+
+def test_best_of_trains_the_prior():
+    """Without a KL term the plain loss does not reach the prior (only the posterior's sample is decoded); the
+    best-of term does."""
+    for best_of, expect in ((0, False), (3, True)):
+        m = _spread(_residual(best_of=best_of, kl_weight=0.0))
+        m.train()
+        cond, target = m.batch_cond(_batch())
+        m.net(cond, target).loss.backward()
+        g = m.net.prior_head.mu.weight.grad
+        assert (g is not None and bool(g.abs().sum() > 0)) == expect
+
+
+def test_bad_best_of_is_one_line():
+    from glamr.utils.errors import UserError
+
+    with pytest.raises(UserError, match="model.best_of=-1"):
+        _residual(best_of=-1)
+
+
 # -- the check against slerp ---------------------------------------------------------------------------------
 def test_pseudo_gap_mask_hides_frames_beside_every_gap():
     vis = torch.tensor([1, 1, 1, 1, 0, 0, 1, 1, 1, 1, 1, 0], dtype=torch.bool)
@@ -254,6 +316,12 @@ def test_the_check_falls_back_to_slerp_where_the_network_is_worse(model):
     net = infill(model, pose, vis, num_samples=2, seed=0, check_frames=0)
     assert not torch.allclose(net[:, ~vis], want[~vis].expand(2, -1, -1, -1), atol=1e-2)
     assert torch.equal(infill(model, pose, vis, num_samples=2, seed=0, check_margin=1e9), net)
+    # the decision on its own, and handed back so that a second call does not check again
+    assert not keeps_network(model, pose, vis)
+    assert keeps_network(model, pose, vis, check_frames=0) and keeps_network(model, pose, vis, check_margin=1e9)
+    assert keeps_network(model, pose, torch.ones(60, dtype=torch.bool))  # no gap: nothing to decide
+    assert torch.equal(infill(model, pose, vis, num_samples=2, seed=0, network=False), out)
+    assert torch.equal(infill(model, pose, vis, num_samples=2, seed=0, network=True), net)
 
 
 def test_the_check_keeps_a_network_that_beats_slerp(monkeypatch):

@@ -49,6 +49,10 @@ class InfillerConfig:
     # weight of the mean squared joint-position error (m^2, body-model joints) added to the 6D pose MSE
     joint_loss_weight: float = 1.0
     num_samples: int = 5  # N of the best-of-N sample error
+    # training only: this many prior samples are decoded per window and the best one's reconstruction loss is
+    # added with best_of_weight (the best-of-many sample objective; 0: off)
+    best_of: int = 0
+    best_of_weight: float = 1.0
     # the check against slerp (glamr.models.infiller.slerp_check): this many visible frames on each side of
     # every gap are hidden and filled by the network and by slerp (0: no check, always the network) ...
     check_frames: int = 6

@@ -39,7 +39,7 @@ from .cvae import CVAE, DiagGaussian, GaussianHead
 from .module import CVAEModule
 from .metrics import WeightedMean, pa_mpjpe
 
-__all__ = ["InfillerNet", "InfillerModule", "infill", "window_split", "pseudo_gap_mask", "slerp_check"]
+__all__ = ["InfillerNet", "InfillerModule", "infill", "keeps_network", "window_split", "pseudo_gap_mask", "slerp_check"]
 
 log = logging.getLogger(__name__)
 
@@ -62,10 +62,13 @@ class InfillerNet(CVAE):
     def __init__(self, d_model: int = 256, nhead: int = 8, num_layers: int = 2, ff_dim: int = 512,
                  dropout: float = 0.1, mlp_hidden: tuple[int, ...] = (512, 256), latent_dim: int = 128,
                  residual: bool = True, kl_weight: float = 1e-3, free_bits: float = 0.0,
-                 joint_weight: float = 0.0) -> None:
+                 joint_weight: float = 0.0, best_of: int = 0, best_of_weight: float = 1.0) -> None:
         super().__init__(latent_dim, kl_weight, free_bits)
         self.residual = bool(residual)
         self.joint_weight = float(joint_weight)
+        # training only: the best of this many prior samples is also scored (0: off), with this weight
+        self.best_of = int(best_of)
+        self.best_of_weight = float(best_of_weight)
         # (pose6d (..., T, 138), betas) -> joints (..., T, 24, 3); the module sets it (the body model)
         self.joints_fn: Any = None
         stack = dict(d_model=d_model, nhead=nhead, num_layers=num_layers, ff_dim=ff_dim, dropout=dropout)
@@ -114,21 +117,50 @@ class InfillerNet(CVAE):
         out = self.dec_out(self.dec_enc(x, cond.get("pad")))
         return slerp_base(cond) + out if self.residual else out
 
+    def _frame_errors(self, pred: torch.Tensor, target: torch.Tensor, cond: dict[str, torch.Tensor]
+                      ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """Per-frame 6D MSE ``(B, T)``, per-frame squared joint error ``(B, T)`` (None without ``joint_weight``
+        or ``joints_fn``) and the real-frame weights ``(B, T)``."""
+        se = ((pred - target) ** 2).mean(-1)
+        pad = cond.get("pad")
+        w = torch.ones_like(se) if pad is None else pad.to(se.dtype)
+        if self.joint_weight <= 0 or self.joints_fn is None:
+            return se, None, w
+        betas = cond.get("betas")
+        sj = ((self.joints_fn(pred, betas) - self.joints_fn(target, betas)) ** 2).sum(-1).mean(-1)
+        return se, sj, w
+
     def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor, cond: dict[str, torch.Tensor]
                             ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """MSE of the 6D pose over real frames, plus ``joint_weight`` x the mean squared joint-position error
         (m^2, body model's joints with the condition's ``betas``) when ``joints_fn`` is set."""
-        se = ((pred - target) ** 2).mean(-1)
-        pad = cond.get("pad")
-        w = torch.ones_like(se) if pad is None else pad.to(se.dtype)
+        se, sj, w = self._frame_errors(pred, target, cond)
         n = w.sum().clamp(min=1.0)
         loss = (se * w).sum() / n
-        if self.joint_weight <= 0 or self.joints_fn is None:
+        if sj is None:
             return loss, {}
-        betas = cond.get("betas")
-        sj = ((self.joints_fn(pred, betas) - self.joints_fn(target, betas)) ** 2).sum(-1).mean(-1)
         joint = (sj * w).sum() / n
         return loss + self.joint_weight * joint, {"joint": joint.detach()}
+
+    def best_of_loss(self, cond: dict[str, torch.Tensor], target: torch.Tensor) -> torch.Tensor:
+        """The best-of-many sample objective (Bhattacharyya et al., CVPR 2018): ``best_of`` prior samples are
+        decoded and each window scores only its best one (the reconstruction loss of that window), so the prior
+        is trained to spread its samples over the motions a gap allows rather than to put them all on the mean."""
+        K, B = self.best_of, target.shape[0]
+        z = self.prior(cond).rsample(K).flatten(0, 1)
+        pred = self.decode(z, self.repeat_cond(cond, K))
+        se, sj, w = self._frame_errors(pred, self.repeat_cond(target, K), self.repeat_cond(cond, K))
+        err = se if sj is None else se + self.joint_weight * sj
+        per_row = ((err * w).sum(-1) / w.sum(-1).clamp(min=1.0)).view(K, B)
+        return per_row.amin(0).mean()
+
+    def forward(self, cond: dict[str, torch.Tensor], target: torch.Tensor):
+        out = super().forward(cond, target)
+        if self.training and self.best_of > 0 and self.best_of_weight > 0:
+            bom = self.best_of_loss(cond, target)
+            out.loss = out.loss + self.best_of_weight * bom
+            out.terms["best_of"] = bom.detach()
+        return out
 
 
 def slerp_base(cond: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -174,6 +206,7 @@ class InfillerModule(CVAEModule):
                  default_window: int = 50, context_frac: float = 0.2, lookahead_frac: float = 0.2,
                  optimizer: dict | None = None, kl_weight: float = 1e-3, kl_free_bits: float = 0.0,
                  kl_anneal_steps: int = 0, joint_loss_weight: float = 0.0, num_samples: int = 5,
+                 best_of: int = InfillerConfig.best_of, best_of_weight: float = InfillerConfig.best_of_weight,
                  check_frames: int = InfillerConfig.check_frames, check_margin: float = InfillerConfig.check_margin,
                  monitor: str = "val/sample_pa_mpjpe", sweep_metrics: list[str] | None = None) -> None:
         super().__init__()
@@ -186,7 +219,11 @@ class InfillerModule(CVAEModule):
         self.body = build_body_model(body)
         for p in self.body.parameters():
             p.requires_grad_(False)
-        self.net = InfillerNet(**net, kl_weight=kl_weight, free_bits=kl_free_bits, joint_weight=joint_loss_weight)
+        if int(best_of) < 0 or float(best_of_weight) < 0:
+            raise UserError(f"model.best_of={best_of}, model.best_of_weight={best_of_weight}: give best_of >= 0 "
+                            "(0: off) and best_of_weight >= 0")
+        self.net = InfillerNet(**net, kl_weight=kl_weight, free_bits=kl_free_bits, joint_weight=joint_loss_weight,
+                               best_of=best_of, best_of_weight=best_of_weight)
         self.net.joints_fn = self.joints
         self.context, self.lookahead = split_context(window, context_frac, lookahead_frac)
         if int(check_frames) < 0 or float(check_margin) <= 0:
@@ -411,30 +448,10 @@ def _fill_windows(net: "InfillerNet", x6: torch.Tensor, vis: torch.Tensor, *, wi
     return x6
 
 
-@torch.no_grad()
-def infill(model: Any, body_pose: Any, vis_mask: Any, num_samples: int = 1, *, window: int | None = None,
-           context: int | None = None, lookahead: int | None = None, mean: bool = False,
-           generator: torch.Generator | None = None, seed: int | None = None,
-           check_frames: int | None = None, check_margin: float | None = None) -> torch.Tensor:
-    """Infill the invisible frames of a body-pose sequence of any length.
-
-    Args:
-        model: an :class:`InfillerModule` (or its ``InfillerNet``; then ``window``/``context``/``lookahead``
-            are required).
-        body_pose: axis-angle ``(T, 23, 3)`` (tensor or array; any values on invisible frames).
-        vis_mask: ``(T,)`` bool, True = visible.
-        num_samples: number of independent samples (each its own autoregressive chain).
-        window, context, lookahead: ``h``, ``hc``, ``hl``; default: the model's config
-            (``window`` and ``round(0.2 * window)``). ``context = lookahead = 0`` is allowed.
-        mean: decode the prior mean instead of sampling (deterministic).
-        generator / seed: RNG of the latent samples.
-        check_frames, check_margin: the check against slerp (:func:`slerp_check`); default: the model's
-            ``check_frames`` / ``check_margin`` (an :class:`InfillerModule`; a bare net is not checked).
-            Where the network fails the check, every sample is the slerp of the visible frames.
-    Returns:
-        ``(num_samples, T, 23, 3)`` axis-angle, float32, on the model's device; visible frames are the input
-        values unchanged.
-    """
+def _sequence(model: Any, body_pose: Any, vis_mask: Any, window: int | None, context: int | None,
+              lookahead: int | None) -> tuple["InfillerNet", torch.Tensor, torch.Tensor, torch.Tensor, dict[str, int]]:
+    """``(net, pose (T, 23, 3), vis (T,), x6 (T, 138) zeros on invisible frames, windows)`` of one sequence on the
+    model's device; ``windows``: ``window``, ``context``, ``lookahead`` (the model's where None)."""
     net: InfillerNet = model.net if isinstance(model, InfillerModule) else model
     if window is None:
         window = int(model.hparams.window)
@@ -454,19 +471,67 @@ def infill(model: Any, body_pose: Any, vis_mask: Any, num_samples: int = 1, *, w
     T = pose.shape[0]
     if vis.shape[0] != T:
         raise ValueError(f"infill: vis_mask has {vis.shape[0]} frames, body_pose {T}")
+    x6 = aa_to_rot6d(pose).reshape(T, POSE_DIM)
+    x6 = torch.where(vis[:, None], x6, torch.zeros_like(x6))
+    return net, pose, vis, x6, dict(window=window, context=context, lookahead=lookahead)
+
+
+@torch.no_grad()
+def keeps_network(model: Any, body_pose: Any, vis_mask: Any, *, window: int | None = None,
+                  context: int | None = None, lookahead: int | None = None, check_frames: int | None = None,
+                  check_margin: float | None = None) -> bool:
+    """Whether :func:`infill` fills this sequence with the network (True) or with slerp (False): the check
+    against slerp (:func:`slerp_check`) with the model's ``check_frames`` / ``check_margin`` unless given; True
+    for a bare net, ``check_frames=0`` or a sequence without a gap. Arguments as :func:`infill`."""
+    module = isinstance(model, InfillerModule)
+    frames = int(model.hparams.check_frames if module and check_frames is None else check_frames or 0)
+    margin = float(model.hparams.check_margin if module and check_margin is None else check_margin or 1.0)
+    if frames <= 0 or not module:
+        return True
+    _, pose, vis, x6, windows = _sequence(model, body_pose, vis_mask, window, context, lookahead)
+    if bool(vis.all()) or pose.shape[0] == 0:
+        return True
+    return slerp_check(model, x6, vis, frames, margin, **windows)
+
+
+@torch.no_grad()
+def infill(model: Any, body_pose: Any, vis_mask: Any, num_samples: int = 1, *, window: int | None = None,
+           context: int | None = None, lookahead: int | None = None, mean: bool = False,
+           generator: torch.Generator | None = None, seed: int | None = None,
+           check_frames: int | None = None, check_margin: float | None = None,
+           network: bool | None = None) -> torch.Tensor:
+    """Infill the invisible frames of a body-pose sequence of any length.
+
+    Args:
+        model: an :class:`InfillerModule` (or its ``InfillerNet``; then ``window``/``context``/``lookahead``
+            are required).
+        body_pose: axis-angle ``(T, 23, 3)`` (tensor or array; any values on invisible frames).
+        vis_mask: ``(T,)`` bool, True = visible.
+        num_samples: number of independent samples (each its own autoregressive chain).
+        window, context, lookahead: ``h``, ``hc``, ``hl``; default: the model's config
+            (``window`` and ``round(0.2 * window)``). ``context = lookahead = 0`` is allowed.
+        mean: decode the prior mean instead of sampling (deterministic).
+        generator / seed: RNG of the latent samples.
+        check_frames, check_margin: the check against slerp (:func:`slerp_check`); default: the model's
+            ``check_frames`` / ``check_margin`` (an :class:`InfillerModule`; a bare net is not checked).
+            Where the network fails the check, every sample is the slerp of the visible frames.
+        network: the check's outcome for this sequence when the caller has it (:func:`keeps_network`; True:
+            the network, False: slerp), so that several calls on one sequence run it once; None: run it here.
+    Returns:
+        ``(num_samples, T, 23, 3)`` axis-angle, float32, on the model's device; visible frames are the input
+        values unchanged.
+    """
+    net, pose, vis, x6, windows = _sequence(model, body_pose, vis_mask, window, context, lookahead)
+    T = pose.shape[0]
     S = int(num_samples)
     out = pose.unsqueeze(0).repeat(S, 1, 1, 1)
     if bool(vis.all()) or T == 0:
         return out
     if generator is None and seed is not None:
         generator = torch.Generator(device="cpu").manual_seed(seed)
-    x6 = aa_to_rot6d(pose).reshape(T, POSE_DIM)
-    x6 = torch.where(vis[:, None], x6, torch.zeros_like(x6))
-    windows = dict(window=window, context=context, lookahead=lookahead)
-    module = isinstance(model, InfillerModule)
-    frames = int(model.hparams.check_frames if module and check_frames is None else check_frames or 0)
-    margin = float(model.hparams.check_margin if module and check_margin is None else check_margin or 1.0)
-    if frames > 0 and module and not slerp_check(model, x6, vis, frames, margin, **windows):
+    if network is None:
+        network = keeps_network(model, pose, vis, **windows, check_frames=check_frames, check_margin=check_margin)
+    if not network:
         base = slerp_base(make_cond(x6[None], vis[None]))[0]
         filled = rot6d_to_aa(base.reshape(T, NUM_POSE_JOINTS, 6)).unsqueeze(0).expand(S, -1, -1, -1)
         return torch.where(vis[None, :, None, None], out, filled)

@@ -67,12 +67,14 @@ def _prepare_person(p: PersonTrack, networks: Any, method: MethodConfig, optim: 
     if not bool(vis.any()):
         full = torch.zeros_like(pose)
     elif method.infill == "model":
-        from ..models.infiller import infill
+        from ..models.infiller import infill, keeps_network
 
         g = torch.Generator().manual_seed(seed)
-        full = infill(networks.infiller, pose, vis, 1, mean=True, generator=g)[0]
+        net = keeps_network(networks.infiller, pose, vis)  # the check against slerp, once per person
+        full = infill(networks.infiller, pose, vis, 1, mean=True, generator=g, network=net)[0]
         if num_samples > 0:
-            samples = infill(networks.infiller, pose, vis, num_samples, mean=False, generator=g).numpy()
+            samples = infill(networks.infiller, pose, vis, num_samples, mean=False, generator=g,
+                             network=net).numpy()
     else:
         full = slerp_fill(pose[None], vis[None])[0]
     with torch.no_grad():
