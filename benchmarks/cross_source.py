@@ -145,9 +145,10 @@ def traj_tables(results: dict[str, dict[str, dict[str, float]]], cols: list[str]
     head = "| trained on | " + " | ".join(f"{c} test" for c in cols) + " |"
     rule = "|---|" + "---|" * len(cols)
     a = ["Mean root position error (m) over the windows: **predictor (prior mean)** / standing still / straight at "
-         "mean speed (predictor vs the better baseline)", "", head, rule]
+         "mean speed / the feet's odometry (predictor vs the better of standing still and straight)", "", head, rule]
     b = ["Speed ratio (predicted / true path length) · heading error (deg) · net-turn sign right on turning windows "
-         "(|true net turn| > 30 deg; their count) · net-turn error there (deg)", "", head, rule]
+         "(|true net turn| > 30 deg; their count) · net-turn error there (deg); the same for the feet's odometry",
+         "", head, rule]
     for label, per in results.items():
         ca, cb = [], []
         for c in cols:
@@ -155,12 +156,17 @@ def traj_tables(results: dict[str, dict[str, dict[str, float]]], cols: list[str]
             pos, still, straight = m.get("test/pos_err"), m.get("test/still_pos_err"), m.get("test/straight_pos_err")
             better = min(still, straight) if still is not None and straight is not None else None
             rel = 100.0 * (pos / better - 1.0) if pos is not None and better else None
-            ca.append(f"**{_f(pos, '.3f')}** / {_f(still, '.3f')} / {_f(straight, '.3f')} ({_f(rel, '+.0f')}%)")
+            ca.append(f"**{_f(pos, '.3f')}** / {_f(still, '.3f')} / {_f(straight, '.3f')} / "
+                      f"{_f(m.get('test/odometry_pos_err'), '.3f')} ({_f(rel, '+.0f')}%)")
             n = int(m.get("test/turning_windows", 0))
-            sign = m.get("test/turn_sign_acc") if n else None
-            err = m.get("test/turn_err_deg") if n else None
-            cb.append(f"×{_f(m.get('test/speed_ratio'), '.2f')} · {_f(m.get('test/heading_deg_err'), '.1f')}° · "
-                      f"{_f(None if sign is None else 100 * sign, '.0f')}% ({n}) · {_f(err, '.0f')}°")
+
+            def path(prefix: str) -> str:
+                sign = m.get(f"test/{prefix}turn_sign_acc") if n else None
+                err = m.get(f"test/{prefix}turn_err_deg") if n else None
+                return (f"×{_f(m.get(f'test/{prefix}speed_ratio'), '.2f')} · "
+                        f"{_f(m.get(f'test/{prefix}heading_deg_err'), '.1f')}° · "
+                        f"{_f(None if sign is None else 100 * sign, '.0f')}% ({n}) · {_f(err, '.0f')}°")
+            cb.append(f"{path('')}; {path('odometry_')}")
         a.append(f"| {label} | " + " | ".join(ca) + " |")
         b.append(f"| {label} | " + " | ".join(cb) + " |")
     windows = "| windows | " + " | ".join(str(int(next(iter(results.values()))[c]["windows"])) for c in cols) + " |"

@@ -456,3 +456,24 @@ def test_estimator_name_labels_the_simulated_estimates(cfg_factory):
     assert cfg.dataset.estimates != "file"
     meta = estimates_meta(cfg.dataset, build_body_model(cfg.body), "3dpw")
     assert "mine noise" in meta["estimator"] and "mine noise" in meta["notes"][0]
+
+
+def test_trajectory_odometry_key_adds_the_feet_odometry(cfg_factory):
+    """model.net.odometry (on by default): three more input features, dx, dy predicted on top of the
+    odometry's step and dphi the odometry's; off: the paper's network."""
+    from glamr.geometry import matrix_to_aa, rot_z
+
+    _, base = _tiny_model(cfg_factory, "traj_pred", ["model.net.odometry=false"])
+    _, m = _tiny_model(cfg_factory, "traj_pred")
+    assert not base.net.odometry and m.net.odometry
+    assert m.net.ctx_mlp.net[0].in_features == base.net.ctx_mlp.net[0].in_features + 3
+    B, T = 2, 12
+    pose = torch.randn(B, T, 23, 3) * 0.3
+    R = rot_z(torch.zeros(B, T)) @ torch.tensor([[-1.0, 0, 0], [0, 0, 1], [0, 1, 0]])
+    batch = {"body_pose": pose, "root_orient": matrix_to_aa(R), "trans": torch.zeros(B, T, 3),
+             "joints_local": m.body(pose).joints, "pad_mask": torch.ones(B, T, dtype=torch.bool)}
+    m.train()
+    cond, target, _, _ = m.batch_cond(batch)
+    assert cond["foot_rots"].shape == (B, T, 2, 3, 3) and "foot_rots" not in base.batch_cond(batch)[0]
+    m.net(cond, target).loss.backward()
+    assert m.net.ctx_mlp.net[0].weight.grad is not None

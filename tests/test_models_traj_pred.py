@@ -231,3 +231,87 @@ def test_randomize_arms_changes_only_the_arms():
     assert torch.allclose(turn, turn[:, :1].expand_as(turn), atol=1e-4)
     ang = torch.rad2deg(roma.rotmat_geodesic_distance(Rc, R0))
     assert 1.0 < float(ang.max()) <= 10.0 + 1e-3
+
+
+def _planted_foot(T=60, speed=0.04, omega=0.02, foot=(0.1, 0.3)):
+    """Root-free joints and ankle frames of a pelvis walking an arc (``speed`` m and ``omega`` rad per frame)
+    over a left toe planted in the world at ``foot`` (world xy, 0 m high); every other joint 0.5 m higher."""
+    t = torch.arange(T, dtype=torch.float32)
+    phi = omega * t
+    # arc of the pelvis: heading phi, moving along its heading vector (-sin phi, cos phi)
+    x = torch.cumsum(-torch.sin(phi) * speed, 0) - (-torch.sin(phi[0]) * speed)
+    y = torch.cumsum(torch.cos(phi) * speed, 0) - torch.cos(phi[0]) * speed
+    d = torch.tensor(foot)[None] - torch.stack([x, y], -1)  # (T, 2) world offset pelvis -> foot
+    c, s = torch.cos(phi), torch.sin(phi)
+    hx, hy = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]  # into the heading coordinate
+    J = torch.zeros(1, T, 24, 3)
+    J[..., 1] = -0.4  # body y (up): every joint 0.5 m above the toe
+    J[0, :, 10] = torch.stack([-hx, torch.full_like(hx, -0.9), hy], -1)  # heading (x, y, z) -> body (-x, z, y)
+    J[0, :, 7] = J[0, :, 10] + torch.tensor([0.0, 0.08, 0.0])  # its ankle above it
+    # the planted foot keeps its world yaw: in the body it turns by -phi about body y (up)
+    rv = torch.zeros(1, T, 2, 3)
+    rv[0, :, 0, 1] = -phi
+    return J, roma.rotvec_to_rotmat(rv), speed, omega
+
+
+def test_contact_odometry_follows_a_planted_foot():
+    from glamr.models.baselines import contact_odometry
+
+    J, rots, speed, omega = _planted_foot()
+    dxy, dphi = contact_odometry(J, rots)
+    inner = slice(6, -6)  # away from the ends of the smoothing window
+    assert torch.allclose(dphi[0, inner], torch.full_like(dphi[0, inner], omega), atol=2e-3)
+    assert torch.allclose(dxy[0, inner, 0], torch.zeros_like(dxy[0, inner, 0]), atol=2e-3)  # no sideways step
+    assert torch.allclose(dxy[0, inner, 1], torch.full_like(dxy[0, inner, 1], speed), atol=2e-3)
+    # without the feet's frames the heading comes from the ankle-to-toe direction: here vertical, so no turn
+    _, dphi_pos = contact_odometry(J)
+    assert float(dphi_pos[0, inner].abs().max()) < 1e-4
+    # a right turn reads negative
+    J, rots, _, _ = _planted_foot(omega=-0.02)
+    assert float(contact_odometry(J, rots)[1][0, inner].mean()) < -0.015
+
+
+def test_odometry_network_starts_at_the_odometry_and_needs_the_feet():
+    from glamr.models.baselines import contact_odometry, foot_rotations
+    from glamr.models.traj_pred import DPHI, TrajPredNet, make_cond
+
+    torch.manual_seed(0)
+    net = TrajPredNet(**TINY, odometry=True).eval()
+    pose = torch.randn(2, 30, 23, 3) * 0.3
+    joints = TrajPredModule(body={"name": "skeleton"}, net=TINY).body(pose).joints
+    rots = foot_rotations(pose)
+    psi = net.denormalize(net.sample(make_cond(joints, foot_rots=rots), mean=True))
+    dxy, dphi = contact_odometry(joints, rots)
+    # the last layer starts at zero: dx, dy, dphi are the odometry's, the rest psi_offset
+    assert torch.allclose(psi[..., :2], dxy, atol=1e-6) and torch.allclose(psi[..., DPHI], dphi, atol=1e-6)
+    assert torch.allclose(psi[..., 2], torch.full_like(psi[..., 2], 0.9))
+    with pytest.raises(ValueError, match="foot_rots"):
+        net.sample(make_cond(joints), mean=True)
+    # trained or not, the network scales the feet's steps: feet that stay put give no step
+    with torch.no_grad():
+        net.dec_mlp.net[-1].weight.normal_(0.0, 1.0)
+        net.dec_mlp.net[-1].bias.normal_(0.0, 1.0)
+    still = torch.zeros(1, 30, 23, 3)
+    sj = TrajPredModule(body={"name": "skeleton"}, net=TINY).body(still).joints
+    ps = net.denormalize(net.sample(make_cond(sj, foot_rots=foot_rotations(still)), mean=True))
+    assert float(ps[..., :2].abs().max()) < 1e-6 and float(ps[..., DPHI].abs().max()) < 1e-6
+    # the inference API passes the feet of the pose it is given
+    m = TrajPredModule(body={"name": "skeleton"}, net=dict(TINY, odometry=True), window=30).eval()
+    out = predict_trajectory(m, pose[0], mean=True)
+    assert torch.allclose(out["psi"][0, 1:, DPHI], dphi[0, 1:], atol=1e-5)
+
+
+def test_odometry_row_in_the_test_step(model):
+    """The feet's odometry is scored next to the other baselines (a standing body: no path, no turn)."""
+    from glamr.geometry import matrix_to_aa
+
+    trans, R = _traj(B=2, T=30)
+    pose = torch.zeros(2, 30, 23, 3)
+    batch = {"body_pose": pose, "root_orient": matrix_to_aa(R), "trans": trans,
+             "joints_local": model.body(pose).joints, "pad_mask": torch.ones(2, 30, dtype=torch.bool)}
+    m = model.test_metrics
+    for v in m.values():
+        v.reset()
+    model._eval_step(batch, 0, "test", m)
+    still, odo = float(m["still_pos"].compute()), float(m["odometry_pos"].compute())
+    assert abs(odo - still) < 1e-5 and float(m["odometry_speed_ratio"].compute()) == 0.0

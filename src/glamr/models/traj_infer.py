@@ -58,7 +58,7 @@ def format_table(table: dict[str, dict[str, float]], window: int, num_samples: i
     the number of turning windows they were computed on."""
     names = {"model": "CVAE (prior mean)", "recon": "CVAE reconstruction (posterior)",
              "best": f"CVAE best-of-{num_samples}", "still": "baseline: standing still",
-             "straight": "baseline: straight at mean speed"}
+             "straight": "baseline: straight at mean speed", "odometry": "baseline: the feet's odometry"}
     head = title or f"Root trajectory errors over {window}-frame windows (aligned at frame 0)"
     table = {r: e for r, e in table.items() if e}
     path = all("speed_ratio" in e for e in table.values())
@@ -95,6 +95,7 @@ def predict_trajectory(model: Any, body_pose: Any, betas: Any = None, num_sample
     """
     if fps is not None and abs(float(fps) - CANONICAL_FPS) >= 0.01 * CANONICAL_FPS and len(body_pose) >= 2:
         return _predict_resampled(model, body_pose, betas, float(fps), mean=mean, generator=generator)
+    from .baselines import foot_rotations
     from .traj_pred import DPHI, NUM_JOINTS, make_cond
 
     param = next(model.net.parameters())
@@ -115,7 +116,8 @@ def predict_trajectory(model: Any, body_pose: Any, betas: Any = None, num_sample
     try:
         joints = model.body(pose, betas=betas).joints  # (B, T, 24, 3), no root rotation / translation
         rest = model.body.rest_joints(None if betas is None else betas[:, 0]).to(joints.dtype)
-        cond = make_cond(joints, rest.reshape(-1, NUM_JOINTS, 3))
+        cond = make_cond(joints, rest.reshape(-1, NUM_JOINTS, 3),
+                         foot_rots=foot_rotations(pose) if getattr(model.net, "odometry", False) else None)
         S = 1 if mean else int(num_samples)
         psi = model.net.sample(cond, S, generator=generator, mean=mean).reshape(S, B, T, PSI_DIM)
         psi = model.net.denormalize(psi)

@@ -32,7 +32,7 @@ from ..geometry import (
     heading_rotation,
     wrap_angle,
 )
-from .baselines import standing_still, walk_straight
+from .baselines import contact_odometry, foot_rotations, odometry_trajectory, standing_still, walk_straight
 from .components import MLP, BiLSTM, masked_mean
 from .cvae import CVAE, DiagGaussian, GaussianHead
 from .module import CVAEModule
@@ -47,6 +47,8 @@ NUM_JOINTS = 24
 PSI_OFFSET = (0.0, 0.0, 0.9, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 PSI_SCALE = (0.03, 0.03, 0.1, 0.03, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
 DPHI = 3
+#: with odometry, dx and dy are the odometry's times exp(g), |g| <= this (a gain of 1/7.4 .. 7.4)
+ODO_LOG_GAIN = 2.0
 
 
 def canonicalize(trans: torch.Tensor, R: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -70,20 +72,30 @@ class TrajPredNet(CVAE):
 
     Per-frame input features: the joints' offsets from the rest pose divided by ``joint_scale`` and, with
     ``input_velocity``, their velocities (central differences, in units of ``velocity_scale`` per frame).
+
+    ``odometry``: ``cond`` also holds ``foot_rots (B, T, 2, 3, 3)`` (:func:`~glamr.models.baselines.foot_rotations`);
+    the feet's odometry (:func:`~glamr.models.baselines.contact_odometry`: the step and the heading change the
+    standing foot implies) is three more input features per frame; the decoder's dx, dy outputs are log-gains
+    on the odometry's dx, dy (``odometry * exp(g)``, ``|g| <= ODO_LOG_GAIN``: an untrained network walks where
+    the feet say, and a body whose feet stay put stays put) and the heading change is the odometry's: an
+    additive correction learnt on procedural motion read real turns worse than the feet do, and invented
+    walks for dancers dancing on the spot (docs/RESULTS.md, issue 24).
     """
 
     def __init__(self, lstm_hidden: int = 256, lstm_layers: int = 2, mlp_hidden: Sequence[int] = (512, 256),
                  latent_dim: int = 128, kl_weight: float = 1e-3,
                  psi_offset: Sequence[float] = PSI_OFFSET, psi_scale: Sequence[float] = PSI_SCALE,
-                 joint_scale: float = 0.2, input_velocity: bool = True, velocity_scale: float = 0.05) -> None:
+                 joint_scale: float = 0.2, input_velocity: bool = True, velocity_scale: float = 0.05,
+                 odometry: bool = False) -> None:
         super().__init__(latent_dim, kl_weight)
         self.joint_scale, self.velocity_scale = float(joint_scale), float(velocity_scale)
-        self.input_velocity = bool(input_velocity)
+        self.input_velocity, self.odometry = bool(input_velocity), bool(odometry)
         self.register_buffer("psi_offset", torch.tensor(list(psi_offset), dtype=torch.float32), persistent=False)
         self.register_buffer("psi_scale", torch.tensor(list(psi_scale), dtype=torch.float32), persistent=False)
         feat = int(mlp_hidden[-1])
         # context: local joints -> token MLP -> BiLSTM
-        self.ctx_mlp = MLP(NUM_JOINTS * 3 * (2 if self.input_velocity else 1), mlp_hidden)
+        self.ctx_mlp = MLP(NUM_JOINTS * 3 * (2 if self.input_velocity else 1) + (3 if self.odometry else 0),
+                           mlp_hidden)
         self.ctx_lstm = BiLSTM(feat, lstm_hidden, lstm_layers)
         ctx = self.ctx_lstm.out_dim
         # prior p(v | motion): BiLSTM -> token MLP -> mean pool -> Gaussian
@@ -123,9 +135,22 @@ class TrajPredNet(CVAE):
             feats.append(v.flatten(-2) / self.velocity_scale)
         return torch.cat(feats, dim=-1)
 
+    def odometry_base(self, cond: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The feet's odometry as normalised psi channels dx, dy, dphi ``(B, T, 3)`` (cached in ``cond``)."""
+        if "odo" not in cond:
+            if cond.get("foot_rots") is None:
+                raise ValueError("TrajPredNet(odometry=True) needs cond['foot_rots'] (B, T, 2, 3, 3): "
+                                 "make_cond(..., foot_rots=foot_rotations(body_pose))")
+            dxy, dphi = contact_odometry(cond["joints"], cond["foot_rots"], pad=cond.get("pad"))
+            odo = torch.cat([dxy, dphi[..., None]], dim=-1)
+            cond["odo"] = odo / self.psi_scale[[0, 1, DPHI]]
+        return cond["odo"]
+
     def context(self, cond: dict[str, torch.Tensor]) -> torch.Tensor:
         if "ctx" not in cond:
             x = self.features(cond["joints"], cond.get("rest"))
+            if self.odometry:
+                x = torch.cat([x, self.odometry_base(cond)], dim=-1)
             cond["ctx"] = self.ctx_lstm(self.ctx_mlp(x), cond.get("pad"))
         return cond["ctx"]
 
@@ -141,7 +166,12 @@ class TrajPredNet(CVAE):
     def decode(self, z: torch.Tensor, cond: dict[str, torch.Tensor]) -> torch.Tensor:
         ctx = self.context(cond)
         x = torch.cat([ctx, z[:, None, :].expand(-1, ctx.shape[1], -1)], dim=-1)
-        return self.dec_mlp(self.dec_lstm(x, cond.get("pad")))
+        out = self.dec_mlp(self.dec_lstm(x, cond.get("pad")))
+        if self.odometry:
+            odo = self.odometry_base(cond)
+            gain = torch.exp(out[..., :2].clamp(-ODO_LOG_GAIN, ODO_LOG_GAIN))
+            out = torch.cat([odo[..., :2] * gain, out[..., 2:DPHI], odo[..., 2:], out[..., DPHI + 1:]], dim=-1)
+        return out
 
     def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor, cond: dict[str, torch.Tensor]
                             ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -158,12 +188,15 @@ class TrajPredNet(CVAE):
         return per.mean(), terms
 
 
-def make_cond(joints_local: torch.Tensor, rest: torch.Tensor | None = None, pad: torch.Tensor | None = None
-              ) -> dict[str, torch.Tensor]:
-    """Condition from local joints ``(B, T, 24, 3)``, rest joints ``(B, 24, 3)``, ``pad (B, T)``."""
+def make_cond(joints_local: torch.Tensor, rest: torch.Tensor | None = None, pad: torch.Tensor | None = None,
+              foot_rots: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """Condition from local joints ``(B, T, 24, 3)``, rest joints ``(B, 24, 3)``, ``pad (B, T)`` and the
+    ankles' frames ``foot_rots (B, T, 2, 3, 3)`` (what ``TrajPredNet(odometry=True)`` reads)."""
     if pad is None:
         pad = torch.ones(joints_local.shape[:2], dtype=torch.bool, device=joints_local.device)
     cond = {"joints": joints_local, "pad": pad.bool()}
+    if foot_rots is not None:
+        cond["foot_rots"] = foot_rots
     if rest is not None:
         cond["rest"] = rest.expand(joints_local.shape[0], *rest.shape[-2:])
     return cond
@@ -235,7 +268,7 @@ class TrajPredModule(CVAEModule):
         for p in self.body.parameters():
             p.requires_grad_(False)
         self.net = TrajPredNet(**net, kl_weight=kl_weight)
-        self.rows = ("model", "recon", "best", "still", "straight")
+        self.rows = ("model", "recon", "best", "still", "straight", "odometry")
         self.errs = ("pos", "final_pos", "heading_deg", "height")
         # per window: speed ratio (predicted / true path length; the mean weights windows by their true
         # length, i.e. total predicted over total true length), and on turning windows (|true net turn| >
@@ -258,15 +291,16 @@ class TrajPredModule(CVAEModule):
     def batch_cond(self, batch: dict[str, torch.Tensor]) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor]:
         trans, R = canonicalize(batch["trans"], aa_to_matrix(batch["root_orient"]))
         psi = global_to_ego(trans, R)
-        joints = batch["joints_local"]
+        joints, pose = batch["joints_local"], batch["body_pose"]
         if self.training:
             h = self.hparams
             if h.arm_aug_prob > 0 or h.pose_noise_deg > 0:
-                pose = self.augment_pose(batch["body_pose"])
+                pose = self.augment_pose(pose)
                 b = batch.get("betas")
                 with torch.no_grad():  # root-free joints (B, T, 24, 3) of the augmented pose
                     joints = self.body(pose, betas=None if b is None else b[:, None]).joints
-        cond = make_cond(joints, self.body.rest_joints(batch.get("betas")), batch.get("pad_mask"))
+        cond = make_cond(joints, self.body.rest_joints(batch.get("betas")), batch.get("pad_mask"),
+                         foot_rots=foot_rotations(pose) if self.net.odometry else None)
         return cond, self.net.normalize(psi), trans, R
 
     def _eval_step(self, batch: dict[str, torch.Tensor], batch_idx: int, stage: str, metrics: nn.ModuleDict) -> None:
@@ -305,6 +339,8 @@ class TrajPredModule(CVAEModule):
             "best": {k: v.gather(0, best_i[None]).squeeze(0) for k, v in best_e.items()},
             "still": baseline(*standing_still(gt_t, gt_R)),
             "straight": baseline(*walk_straight(gt_t, gt_R, pad)),
+            "odometry": baseline(*odometry_trajectory(cond["joints"], gt_t, gt_R, pad,
+                                                      foot_rots=foot_rotations(batch["body_pose"]))),
         }
         weight = {"speed_ratio": gt_path["length"], "turn_sign_acc": turning.to(n.dtype),
                   "turn_err_deg": turning.to(n.dtype)}
