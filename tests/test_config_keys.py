@@ -459,12 +459,12 @@ def test_estimator_name_labels_the_simulated_estimates(cfg_factory):
 
 
 def test_trajectory_odometry_key_adds_the_feet_odometry(cfg_factory):
-    """model.net.odometry (on by default): three more input features, dx, dy predicted on top of the
-    odometry's step and dphi the odometry's; off: the paper's network."""
+    """model.net.odometry (off by default: the paper's network): three more input features, dx, dy the
+    odometry's scaled by the network and dphi the odometry's."""
     from glamr.geometry import matrix_to_aa, rot_z
 
-    _, base = _tiny_model(cfg_factory, "traj_pred", ["model.net.odometry=false"])
-    _, m = _tiny_model(cfg_factory, "traj_pred")
+    _, base = _tiny_model(cfg_factory, "traj_pred")
+    _, m = _tiny_model(cfg_factory, "traj_pred", ["model.net.odometry=true"])
     assert not base.net.odometry and m.net.odometry
     assert m.net.ctx_mlp.net[0].in_features == base.net.ctx_mlp.net[0].in_features + 3
     B, T = 2, 12

@@ -2,7 +2,6 @@
 # The paper's schedule (supplementary section 4): batch 256, 100-frame sequences, 2 M frames per epoch,
 # 2000 epochs, on GPUs.
 #   python train.py experiment=traj_pred_paper data=amass data.root=...   [trainer=ddp trainer.devices=4]
-# The paper's network reads the joints alone: add model.net.odometry=false (the default adds the feet's odometry).
 defaults:
   - override /model: traj_pred
   - override /trainer: gpu

@@ -80,8 +80,8 @@ class TrajPredNetConfig:
     input_velocity: bool = True
     velocity_scale: float = 0.05
     # the feet's odometry (the step and heading change the standing foot implies) as input features, the base
-    # that dx, dy are predicted on top of, and the heading change itself (glamr.models.baselines.contact_odometry)
-    odometry: bool = True
+    # whose dx, dy the network scales, and the heading change itself (glamr.models.baselines.contact_odometry)
+    odometry: bool = False
 
 
 @dataclass
