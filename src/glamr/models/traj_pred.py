@@ -77,9 +77,8 @@ class TrajPredNet(CVAE):
     the feet's odometry (:func:`~glamr.models.baselines.contact_odometry`: the step and the heading change the
     standing foot implies) is three more input features per frame; the decoder's dx, dy outputs are log-gains
     on the odometry's dx, dy (``odometry * exp(g)``, ``|g| <= ODO_LOG_GAIN``: an untrained network walks where
-    the feet say, and a body whose feet stay put stays put) and the heading change is the odometry's: an
-    additive correction learnt on procedural motion read real turns worse than the feet do, and invented
-    walks for dancers dancing on the spot (docs/RESULTS.md, issue 24).
+    the feet say, and a body whose feet stay put stays put) and the heading change is the odometry's
+    (docs/RESULTS.md, issue 24, compares the alternatives).
     """
 
     def __init__(self, lstm_hidden: int = 256, lstm_layers: int = 2, mlp_hidden: Sequence[int] = (512, 256),
