@@ -141,6 +141,15 @@ def infiller_table(results: dict[str, dict[str, dict[str, float]]], cols: list[s
     return "\n".join(lines)
 
 
+def _path_cell(m: dict[str, float], prefix: str) -> str:
+    """Speed ratio · heading error · turn sign (turning windows) · turn error of one row (``prefix``)."""
+    n = int(m.get("test/turning_windows", 0))
+    sign = m.get(f"test/{prefix}turn_sign_acc") if n else None
+    err = m.get(f"test/{prefix}turn_err_deg") if n else None
+    return (f"×{_f(m.get(f'test/{prefix}speed_ratio'), '.2f')} · {_f(m.get(f'test/{prefix}heading_deg_err'), '.1f')}° · "
+            f"{_f(None if sign is None else 100 * sign, '.0f')}% ({n}) · {_f(err, '.0f')}°")
+
+
 def traj_tables(results: dict[str, dict[str, dict[str, float]]], cols: list[str]) -> str:
     head = "| trained on | " + " | ".join(f"{c} test" for c in cols) + " |"
     rule = "|---|" + "---|" * len(cols)
@@ -158,15 +167,7 @@ def traj_tables(results: dict[str, dict[str, dict[str, float]]], cols: list[str]
             rel = 100.0 * (pos / better - 1.0) if pos is not None and better else None
             ca.append(f"**{_f(pos, '.3f')}** / {_f(still, '.3f')} / {_f(straight, '.3f')} / "
                       f"{_f(m.get('test/odometry_pos_err'), '.3f')} ({_f(rel, '+.0f')}%)")
-            n = int(m.get("test/turning_windows", 0))
-
-            def path(prefix: str) -> str:
-                sign = m.get(f"test/{prefix}turn_sign_acc") if n else None
-                err = m.get(f"test/{prefix}turn_err_deg") if n else None
-                return (f"×{_f(m.get(f'test/{prefix}speed_ratio'), '.2f')} · "
-                        f"{_f(m.get(f'test/{prefix}heading_deg_err'), '.1f')}° · "
-                        f"{_f(None if sign is None else 100 * sign, '.0f')}% ({n}) · {_f(err, '.0f')}°")
-            cb.append(f"{path('')}; {path('odometry_')}")
+            cb.append(f"{_path_cell(m, '')}; {_path_cell(m, 'odometry_')}")
         a.append(f"| {label} | " + " | ".join(ca) + " |")
         b.append(f"| {label} | " + " | ".join(cb) + " |")
     windows = "| windows | " + " | ".join(str(int(next(iter(results.values()))[c]["windows"])) for c in cols) + " |"

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import torch
 
-from ..geometry import heading_vector, nearest_visible, slerp_fill
+from ..geometry import ego_to_global, global_to_ego, heading_vector, nearest_visible, slerp_fill, wrap_angle
 
 __all__ = ["slerp_infill", "hold_infill", "standing_still", "walk_straight", "contact_odometry",
            "odometry_trajectory", "foot_rotations"]
@@ -152,7 +152,7 @@ def contact_odometry(joints_local: torch.Tensor, foot_rots: torch.Tensor | None 
 
     side_w = torch.nn.functional.one_hot(sides, 2).to(h.dtype)  # (B, T, 2)
     if yaw.shape[1] > 1:  # unwrapped along time, so that differences never cross the cut at +-pi
-        steps = wrap_rate(yaw[:, 1:] - yaw[:, :-1])
+        steps = wrap_angle(yaw[:, 1:] - yaw[:, :-1])
         yaw = torch.cat([yaw[:, :1], yaw[:, :1] + torch.cumsum(steps, dim=1)], dim=1)
     dyaw = rate(yaw)
     omega = _box_smooth(_median_smooth(-(side_w * dyaw).sum(-1), median_turn), smooth)  # (B, T)
@@ -167,22 +167,11 @@ def contact_odometry(joints_local: torch.Tensor, foot_rots: torch.Tensor | None 
     return dxy, dphi
 
 
-def wrap_rate(d: torch.Tensor) -> torch.Tensor:
-    """Angle differences wrapped to (-pi, pi]."""
-    return torch.remainder(d + torch.pi, 2 * torch.pi) - torch.pi
-
-
 def odometry_trajectory(joints_local: torch.Tensor, trans: torch.Tensor, R: torch.Tensor,
                         pad: torch.Tensor | None = None, **kwargs) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`contact_odometry` integrated from the GT frame 0 (``trans (B, T, 3)``, ``R (B, T, 3, 3)``
-    canonicalised: origin, heading 0): height and tilt of frame 0, the heading turned by the odometry."""
-    from ..geometry import rot_z
-
+    """:func:`contact_odometry` integrated from the GT frame 0 of ``trans (B, T, 3)``, ``R (B, T, 3, 3)``:
+    frame 0's psi (its height and tilt held), then the odometry's dx, dy, dphi."""
     dxy, dphi = contact_odometry(joints_local, pad=pad, **kwargs)
-    phi = torch.cumsum(dphi, dim=1)
-    phi_prev = torch.cat([torch.zeros_like(phi[:, :1]), phi[:, :-1]], dim=1)
-    c, s = torch.cos(phi_prev), torch.sin(phi_prev)
-    w = torch.stack([c * dxy[..., 0] - s * dxy[..., 1], s * dxy[..., 0] + c * dxy[..., 1]], dim=-1)
-    out = trans[:, :1].expand_as(trans).clone()
-    out[..., :2] = out[..., :2] + torch.cumsum(w, dim=1)
-    return out, rot_z(phi) @ R[:, :1]
+    psi = global_to_ego(trans[:, :1], R[:, :1]).expand(-1, trans.shape[1], -1).clone()
+    psi[:, 1:, :2], psi[:, 1:, 3] = dxy[:, 1:], dphi[:, 1:]
+    return ego_to_global(psi)

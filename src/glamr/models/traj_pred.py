@@ -338,8 +338,9 @@ class TrajPredModule(CVAEModule):
             "best": {k: v.gather(0, best_i[None]).squeeze(0) for k, v in best_e.items()},
             "still": baseline(*standing_still(gt_t, gt_R)),
             "straight": baseline(*walk_straight(gt_t, gt_R, pad)),
-            "odometry": baseline(*odometry_trajectory(cond["joints"], gt_t, gt_R, pad,
-                                                      foot_rots=foot_rotations(batch["body_pose"]))),
+            "odometry": baseline(*odometry_trajectory(
+                cond["joints"], gt_t, gt_R, pad,
+                foot_rots=cond["foot_rots"] if "foot_rots" in cond else foot_rotations(batch["body_pose"]))),
         }
         weight = {"speed_ratio": gt_path["length"], "turn_sign_acc": turning.to(n.dtype),
                   "turn_err_deg": turning.to(n.dtype)}
