@@ -64,6 +64,7 @@ def _differs(a, b) -> bool:
     ("optim.traj_depth_weight=0.1", True),
     ("optim.camera_gaps=copy", True),
     ("optim.camera_init=eq1", True),
+    ("optim.camera_init=drift", True),
     ("optim.pose_smooth_sigma=0.0", True),
     ("optim.root_smooth_sigma=0.0", True),
     ("optim.observed_root_fade=15.0", True),
@@ -96,9 +97,10 @@ def test_the_observed_root_sigma_smooths_the_read_out(baseline, tiny_ckpts):
     assert _differs(raw, smooth)
 
 
-def test_the_consensus_cameras_act_only_where_people_are_seen_together(baseline, tiny_ckpts):
+@pytest.mark.parametrize("start", ["eq1", "drift"])
+def test_the_consensus_and_drift_starts_act_only_where_people_are_seen_together(baseline, tiny_ckpts, start):
     tmp, base = baseline
-    res, _ = _run(_config(tmp, tiny_ckpts, ["optim.camera_init=eq1"]), False)
+    res, _ = _run(_config(tmp, tiny_ckpts, [f"optim.camera_init={start}"]), False)
     assert not _differs(res, base[False])
 
 

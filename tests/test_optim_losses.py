@@ -186,6 +186,53 @@ def test_consensus_cameras_are_the_camera_when_the_people_agree():
     assert torch.allclose(C, C_true, atol=1e-6)
 
 
+def _relative_error(P_est: torch.Tensor, P_true: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+    """Per frame, the ground distance (m) between where person 1 stands in person 0's heading frame in ``P_est``
+    and in ``P_true`` (``(2, F, 4, 4)``): the relative placement, whatever the world's yaw."""
+    def rel(P):
+        d = P[1, frames, :3, 3] - P[0, frames, :3, 3]
+        yaw = G.heading_angle(P[0, frames, :3, :3])
+        return (G.rot_z(-yaw) @ d[..., None])[..., :2, 0]
+    return (rel(P_est) - rel(P_true)).norm(dim=-1)
+
+
+def test_drift_correction_changes_nothing_when_the_people_agree():
+    from glamr.optim.camera_init import drift_corrected
+
+    C_true, P_global, P_cam, vis = _panning_scene(0.0)
+    C_eq1 = init_cameras(implied_cameras(P_global, P_cam), vis, "interpolate")
+    assert torch.allclose(drift_corrected(vis, P_global, P_cam, C_eq1), P_global, atol=1e-6)
+
+
+def test_drift_correction_places_the_people_where_they_see_each_other():
+    """Two predicted worlds drifting +-40 degrees apart: on the frames both are seen, the corrected poses place
+    person 1 relative to person 0 as the camera sees them (the camera's own pan is never used), and a person's
+    path turns with its body (the heading stays the direction of its steps)."""
+    from glamr.optim.camera_init import drift_corrected
+
+    C_true, P_global, P_cam, vis = _panning_scene(40.0)
+    C_eq1 = init_cameras(implied_cameras(P_global, P_cam), vis, "interpolate")
+    P_true = G.compose(C_true, P_cam)
+    both = torch.arange(40, 80)
+    before = _relative_error(P_global, P_true, both)
+    after = _relative_error(drift_corrected(vis, P_global, P_cam, C_eq1), P_true, both)
+    assert float(before.mean()) > 1.0
+    assert float(after.mean()) < 0.25 * float(before.mean())
+    # a walker (steps along its heading) keeps walking along its heading after the correction
+    F = vis.shape[1]
+    yaw = torch.linspace(0.0, 0.5, F, dtype=torch.float64)
+    steps = torch.stack([torch.cos(yaw), torch.sin(yaw), 0 * yaw], -1) * 0.04
+    walker = G.make_transform(G.rot_z(yaw) @ P_true[0, :, :3, :3], torch.cumsum(steps, 0))
+    P_w = torch.stack([walker, P_global[1]])
+    C_w = init_cameras(implied_cameras(P_w, torch.stack([G.compose(G.invert(C_true), walker), P_cam[1]])), vis,
+                       "interpolate")
+    out = drift_corrected(vis, P_w, torch.stack([G.compose(G.invert(C_true), walker), P_cam[1]]), C_w)
+    d = out[0, 1:, :2, 3] - out[0, :-1, :2, 3]
+    turn = G.wrap_angle(torch.atan2(d[:, 1], d[:, 0]) - torch.atan2(steps[1:, 1], steps[1:, 0]))
+    body_turn = G.wrap_angle(G.heading_angle(out[0, 1:, :3, :3]) - G.heading_angle(walker[1:, :3, :3]))
+    assert float((turn - body_turn).abs().max()) < 0.02
+
+
 def test_consensus_cameras_move_smoothly_where_the_visible_people_change():
     """Eq. 1 jumps by the people's disagreement where the visible set changes; the consensus camera does
     not, and it stays nearer the true camera than Eq. 1's average."""

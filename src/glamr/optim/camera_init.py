@@ -21,7 +21,7 @@ import torch
 from ..geometry import compose, invert, make_transform, nearest_visible, omega, quat_slerp, rot_z
 
 __all__ = ["chain_cameras", "pose_matrix", "implied_cameras", "fill_camera_gaps", "interpolate_camera_gaps",
-           "init_cameras", "placement_to_reference"]
+           "init_cameras", "placement_to_reference", "consensus_cameras", "drift_corrected"]
 
 
 def pose_matrix(R: torch.Tensor, pelvis: torch.Tensor) -> torch.Tensor:
@@ -150,11 +150,12 @@ CONSENSUS_SIGMA = {"yaw": 0.1, "pos": 0.3, "cam_yaw": 0.01, "cam_pos": 0.05, "dr
 
 
 def _smooth_split(obs: list[tuple[torch.Tensor, torch.Tensor]], F: int, s_obs: float, s_cam: float,
-                  s_drift: float) -> torch.Tensor:
+                  s_drift: float) -> tuple[torch.Tensor, list[torch.Tensor]]:
     """Least squares ``x (F, D)`` (float64): per person, observations ``y (n, D)`` on frames ``f (n,)`` of
     ``x_t + a_t`` with that person's own offset ``a`` (over the span of ``f``); ``x`` and every ``a`` penalised on
     their first differences (scales ``s_cam``, ``s_drift``), every ``a`` weakly towards zero (which fixes the
-    constant split between the camera and the offsets)."""
+    constant split between the camera and the offsets). Returns ``x`` and each person's offsets ``(span, D)``
+    (frames ``f[0]`` to ``f[-1]``)."""
     import numpy as np
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
@@ -187,8 +188,45 @@ def _smooth_split(obs: list[tuple[torch.Tensor, torch.Tensor]], F: int, s_obs: f
         for t in range(lo, hi + 1):
             add([(base + t, 1e-3 / s_obs)], zero)
     A = sp.csr_matrix((vals, (rows, cols)), shape=(len(rhs), n_var))
-    x = spsolve((A.T @ A).tocsc(), A.T @ np.stack(rhs))
-    return torch.as_tensor(np.asarray(x).reshape(n_var, D)[:F])
+    x = torch.as_tensor(np.asarray(spsolve((A.T @ A).tocsc(), A.T @ np.stack(rhs))).reshape(n_var, D))
+    offsets, base = [], F
+    for f, _ in obs:
+        n = int(f[-1]) - int(f[0]) + 1
+        offsets.append(x[base: base + n])
+        base += n
+    return x[:F], offsets
+
+
+def _yaw_observations(C_implied: torch.Tensor, vis: torch.Tensor, C_eq1: torch.Tensor
+                      ) -> tuple[torch.Tensor, list[int], list[tuple[torch.Tensor, torch.Tensor]]]:
+    """The tilt ``(F, 3, 3)`` of Eq. 1's cameras (their rotation less the yaw about world z), the people seen at
+    all, and for each of them the yaw of their implied cameras on their visible frames ``(f (n,), yaw (n, 1))``,
+    unwrapped onto the branch of Eq. 1's yaw."""
+    import numpy as np
+
+    axis = lambda R: torch.atan2(R[..., 1, 2], R[..., 0, 2])  # noqa: E731  heading of the optical axis
+    yaw_eq1 = axis(C_eq1[:, :3, :3].double())
+    tilt = rot_z(-yaw_eq1) @ C_eq1[:, :3, :3].double()
+    ref_yaw = torch.as_tensor(np.unwrap(yaw_eq1.numpy()))
+    seen, obs = [], []
+    for k in range(vis.shape[0]):
+        f = torch.nonzero(vis[k]).squeeze(-1)
+        if len(f) == 0:
+            continue
+        y = torch.as_tensor(np.unwrap(axis(C_implied[k, f, :3, :3].double()).numpy()))
+        y = y + 2 * math.pi * torch.round((ref_yaw[f[0]] - y[0]) / (2 * math.pi))
+        seen.append(k), obs.append((f, y[:, None]))
+    return tilt, seen, obs
+
+
+def _centre_observations(seen: list[int], obs: list[tuple[torch.Tensor, torch.Tensor]], R: torch.Tensor,
+                         P_global: torch.Tensor, P_cam: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Per person seen, the camera centres ``(n, 3)`` its world pose implies on its visible frames with the
+    camera rotations ``R`` ``(F, 3, 3)``."""
+    out = []
+    for k, (f, _) in zip(seen, obs):
+        out.append((f, P_global[k, f, :3, 3].double() - (R[f] @ P_cam[k, f, :3, 3].double()[..., None])[..., 0]))
+    return out
 
 
 def consensus_cameras(C_implied: torch.Tensor, vis: torch.Tensor, P_global: torch.Tensor, P_cam: torch.Tensor,
@@ -204,32 +242,58 @@ def consensus_cameras(C_implied: torch.Tensor, vis: torch.Tensor, P_global: torc
     every visible person's implied camera shares is split between the camera and the offsets by the scales.
     ``C_implied``, ``P_global``, ``P_cam`` ``(P, F, 4, 4)``, ``vis`` ``(P, F)``.
     """
-    import numpy as np
-
-    P, F = vis.shape
     S = CONSENSUS_SIGMA
+    F = vis.shape[1]
     if not bool(vis.any()):
         return C_eq1
-    axis = lambda R: torch.atan2(R[..., 1, 2], R[..., 0, 2])  # noqa: E731  heading of the optical axis
-    yaw_eq1 = axis(C_eq1[:, :3, :3].double())
-    tilt = rot_z(-yaw_eq1) @ C_eq1[:, :3, :3].double()
-    ref_yaw = torch.as_tensor(np.unwrap(yaw_eq1.numpy()))
-    obs = []
-    for k in range(P):
-        f = torch.nonzero(vis[k]).squeeze(-1)
-        if len(f) == 0:
-            continue
-        y = torch.as_tensor(np.unwrap(axis(C_implied[k, f, :3, :3].double()).numpy()))
-        y = y + 2 * math.pi * torch.round((ref_yaw[f[0]] - y[0]) / (2 * math.pi))  # the branch of Eq. 1's yaw
-        obs.append((f, y[:, None]))
-    theta = _smooth_split(obs, F, S["yaw"], S["cam_yaw"], S["drift_yaw"])[:, 0]
+    tilt, seen, obs = _yaw_observations(C_implied, vis, C_eq1)
+    theta = _smooth_split(obs, F, S["yaw"], S["cam_yaw"], S["drift_yaw"])[0][:, 0]
     R = rot_z(theta) @ tilt
-    obs = []
-    for k in range(P):
-        f = torch.nonzero(vis[k]).squeeze(-1)
-        if len(f) == 0:
-            continue
-        centre = P_global[k, f, :3, 3].double() - (R[f] @ P_cam[k, f, :3, 3].double()[..., None])[..., 0]
-        obs.append((f, centre))
-    pos = _smooth_split(obs, F, S["pos"], S["cam_pos"], S["drift_pos"])
+    pos = _smooth_split(_centre_observations(seen, obs, R, P_global, P_cam), F, S["pos"], S["cam_pos"],
+                        S["drift_pos"])[0]
     return make_transform(R, pos).to(C_eq1.dtype)
+
+
+#: Scales of :func:`drift_corrected`, per frame at 30 fps: the frame-to-frame change of one person's yaw
+#: correction (rad) and of its ground shift (m); the camera's yaw and centre are free from frame to frame
+#: (``free``), so that no camera error enters the people's relative placement.
+DRIFT_SIGMA = {"yaw": 0.002, "pos": 0.001, "free": 10.0}
+
+
+def drift_corrected(vis: torch.Tensor, P_global: torch.Tensor, P_cam: torch.Tensor, C_eq1: torch.Tensor
+                    ) -> torch.Tensor:
+    """Every person's predicted world pose ``(P, F, 4, 4)`` turned and shifted by a slowly changing correction,
+    so that people seen in the same frame stand where the camera sees them relative to each other.
+
+    The implied cameras' yaw and centre (as in :func:`consensus_cameras`) are split into a camera that is free
+    from frame to frame and per-person offsets that change slowly (scales :data:`DRIFT_SIGMA`, the observations'
+    scatter :data:`CONSENSUS_SIGMA`): with the camera free, only the people's disagreement on frames they share
+    sets the offsets, and no error of an estimated camera moves anyone. A person's yaw offset turns its body and
+    its steps from that frame on (the path turns with the heading, about the first visible frame); the ground
+    offset then shifts it. Offsets are held before a person's first and after its last visible frame; a person
+    never seen with anyone else keeps the weak pull to zero offset and so its predicted path (up to a constant).
+    ``vis`` ``(P, F)``, ``P_global``, ``P_cam`` ``(P, F, 4, 4)``, ``C_eq1`` ``(F, 4, 4)`` Eq. 1's cameras (their tilt).
+    """
+    S, D = CONSENSUS_SIGMA, DRIFT_SIGMA
+    F = vis.shape[1]
+    out = P_global.double().clone()
+    if not bool(vis.any()):
+        return P_global
+    tilt, seen, obs = _yaw_observations(implied_cameras(P_global, P_cam), vis, C_eq1)
+    theta, yaw_off = _smooth_split(obs, F, S["yaw"], D["free"], D["yaw"])
+
+    def held(f: torch.Tensor, off: torch.Tensor) -> torch.Tensor:  # (F, D): the offsets held past the span
+        return off[torch.arange(F).clamp(int(f[0]), int(f[-1])) - int(f[0])]
+
+    for k, (f, _), a in zip(seen, obs, yaw_off):
+        turn = rot_z(-held(f, a)[:, 0])
+        p = out[k, :, :3, 3]
+        steps = turn @ torch.cat([p[:1] * 0, p[1:] - p[:-1]])[..., None]
+        path = torch.cumsum(steps[..., 0], 0)
+        out[k, :, :2, 3] = (path - path[f[0]] + p[f[0]])[:, :2]
+        out[k, :, :3, :3] = turn @ out[k, :, :3, :3]
+    R = rot_z(theta[:, 0]) @ tilt
+    _, shift = _smooth_split(_centre_observations(seen, obs, R, out, P_cam), F, S["pos"], D["free"], D["pos"])
+    for k, (f, _), d in zip(seen, obs, shift):
+        out[k, :, :2, 3] -= held(f, d)[:, :2]
+    return out.to(P_global.dtype)

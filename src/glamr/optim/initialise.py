@@ -29,8 +29,8 @@ from ..geometry import (
     smooth_visible,
 )
 from ..scenes.record import SceneRecord
-from .camera_init import (chain_cameras, consensus_cameras, implied_cameras, init_cameras, placement_to_reference,
-                          pose_matrix)
+from .camera_init import (chain_cameras, consensus_cameras, drift_corrected, implied_cameras, init_cameras,
+                          placement_to_reference, pose_matrix)
 from .fitter import FitInputs
 from .losses import chain_prefix
 from .prepare import SceneBatch
@@ -112,6 +112,17 @@ def _padded_psi(b: SceneBatch, psi_list: list[torch.Tensor]) -> torch.Tensor:
     for k, ps in enumerate(psi_list):
         psi[k, b.frames(k)] = ps.to(psi.dtype)
     return psi
+
+
+def _ego_tracks(b: SceneBatch, P_g: torch.Tensor, psi: torch.Tensor) -> torch.Tensor:
+    """``psi`` ``(P, F, 10)`` with every track's frames replaced by the egocentric form of the world poses ``P_g``
+    ``(P, F, 4, 4)`` (pelvis -> root translation by ``j0``); the padding outside the tracks is kept."""
+    out = psi.clone()
+    for k in range(b.num_people):
+        fr = b.frames(k)
+        if len(fr):
+            out[k, fr] = global_to_ego(P_g[k, fr, :3, 3] - b.j0[k], P_g[k, fr, :3, :3]).to(out.dtype)
+    return out
 
 
 def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor, sigma: float = 0.0) -> torch.Tensor:
@@ -268,10 +279,17 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         if method.optimize and not static:  # start from the measured motion, anchored where someone is first seen
             T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
             psi_init = observed(T_c2w)
-    elif (method.optimize and not static and method.camera != "static" and optim.camera_init == "consensus"
+    elif (method.optimize and not static and method.camera != "static" and optim.camera_init != "eq1"
           and bool((b.vis.sum(0) >= 2).any())):  # only people seen together show the camera apart from a drift
-        T_c2w = consensus_cameras(C_imp, b.vis, P_g, P_c, T_c2w)
-        psi_init = observed(T_c2w)
+        if optim.camera_init == "drift":  # the prior and the start: the predicted paths, corrected
+            P_g = drift_corrected(b.vis, P_g, P_c, T_c2w)
+            psi = _ego_tracks(b, P_g, psi)
+            C_imp = implied_cameras(P_g, P_c)
+            T_c2w = consensus_cameras(C_imp, b.vis, P_g, P_c, init_cameras(C_imp, b.vis, gaps=optim.camera_gaps))
+            psi_init = psi
+        else:
+            T_c2w = consensus_cameras(C_imp, b.vis, P_g, P_c, T_c2w)
+            psi_init = observed(T_c2w)
     if static and method.camera != "static":
         T_c2w = _level_camera_facing(C_static, T_c2w[anchor]).expand(F, 4, 4).clone()
         psi_init = observed(T_c2w)
