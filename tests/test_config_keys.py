@@ -64,7 +64,7 @@ def _differs(a, b) -> bool:
     ("optim.traj_depth_weight=0.1", True),
     ("optim.camera_gaps=copy", True),
     ("optim.camera_init=eq1", True),
-    ("optim.camera_init=drift", True),
+    ("optim.camera_init=consensus", True),
     ("optim.pose_smooth_sigma=0.0", True),
     ("optim.root_smooth_sigma=0.0", True),
     ("optim.observed_root_fade=15.0", True),
@@ -97,7 +97,7 @@ def test_the_observed_root_sigma_smooths_the_read_out(baseline, tiny_ckpts):
     assert _differs(raw, smooth)
 
 
-@pytest.mark.parametrize("start", ["eq1", "drift"])
+@pytest.mark.parametrize("start", ["eq1", "consensus"])
 def test_the_consensus_and_drift_starts_act_only_where_people_are_seen_together(baseline, tiny_ckpts, start):
     tmp, base = baseline
     res, _ = _run(_config(tmp, tiny_ckpts, [f"optim.camera_init={start}"]), False)
@@ -145,7 +145,7 @@ def test_optim_variants_override_only_what_they_change():
     paper = optim_config(compose("optimize", ["optim=paper"]).optim)
     assert dataclasses.astuple(paper.stages["main"].weights) == (1.0, 1e5, 100.0, 1e4, 1e5, 0.0, 0.0)
     assert paper.stages["warmup"].solo_vars is None
-    assert paper.camera_init == "eq1" and default.camera_init == "consensus"
+    assert paper.camera_init == "eq1" and default.camera_init == "drift"
     assert paper.stages["common"].iters == 0 and default.stages["common"].vars == ["common"]  # not in the paper
 
 

@@ -4,7 +4,7 @@ defaults:
   - default
   - _self_
 name: h36m
-camera_init: eq1  # Eq. 1 (the consensus cameras are not in the paper)
+camera_init: eq1  # Eq. 1 (the drift and consensus starts are not in the paper)
 stages:
   warmup:
     solo_vars: null

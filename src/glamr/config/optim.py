@@ -78,13 +78,13 @@ class OptimConfig:
     # last one (the Eq. 1 rule, always used without optimization)
     camera_gaps: str = "interpolate"
     # the start of an optimizing method where no camera motion is measured and people are seen together:
-    # consensus (one smooth camera that every person's implied camera agrees with up to that person's slowly
-    # drifting placement error, and the trajectories start where those cameras see the people) | drift (every
-    # predicted path turned and shifted by a slowly changing correction so that people seen together stand where
-    # the camera sees them relative to each other, the camera's own yaw and position left free; those paths are
-    # the prior and the start, the cameras their consensus) | eq1 (Eq. 1's per-frame average; the trajectories
-    # start at the predictor's)
-    camera_init: str = "consensus"
+    # drift (every predicted path turned and shifted by a slowly changing correction so that people seen
+    # together stand where the camera sees them relative to each other, the camera's own yaw and position left
+    # free; those paths are the prior and the start, the cameras their consensus) | consensus (one smooth camera
+    # that every person's implied camera agrees with up to that person's slowly drifting placement error, and
+    # the trajectories start where those cameras see the people) | eq1 (Eq. 1's per-frame average; the
+    # trajectories start at the predictor's)
+    camera_init: str = "drift"
     # frames; Gaussian smoothing of the estimated body pose over visible frames before infilling and
     # trajectory prediction (0: off)
     pose_smooth_sigma: float = 1.0
@@ -120,7 +120,7 @@ class MethodConfig:
 
 _CHOICES = {"infill": ("model", "slerp"), "trajectory": ("predictor", "camera"), "camera": ("eq1", "static")}
 _VARS = ("traj", "camera", "common")
-CAMERA_INIT = ("consensus", "drift", "eq1")
+CAMERA_INIT = ("drift", "consensus", "eq1")
 CAMERA_MOTION = ("auto", "static", "moving")
 
 

@@ -120,6 +120,11 @@ def contact_odometry(joints_local: torch.Tensor, foot_rots: torch.Tensor | None 
     them, then both rates are averaged over ``smooth`` frames. Returns ``dxy (B, T, 2)`` (per frame, the step
     from frame t-1 to t in frame t-1's heading coordinate, psi's dx, dy; 0 at frame 0) and ``dphi (B, T)`` (rad
     per frame, + = left; 0 at frame 0).
+
+    ``foot_rots (B, T, 2, 3, 3)`` (:func:`foot_rotations`, left then right ankle frame in the body frame) give
+    the feet's yaw; without them the yaw is the ankle-to-toe direction, which is noise wherever the toe joint
+    sits nearly under the ankle (retargeted motion capture: docs/RESULTS.md, issue 24): pass them whenever the
+    body pose is known.
     """
     J = joints_local
     if pad is not None:  # hold the last real frame over the padding

@@ -257,7 +257,7 @@ def consensus_cameras(C_implied: torch.Tensor, vis: torch.Tensor, P_global: torc
 #: Scales of :func:`drift_corrected`, per frame at 30 fps: the frame-to-frame change of one person's yaw
 #: correction (rad) and of its ground shift (m); the camera's yaw and centre are free from frame to frame
 #: (``free``), so that no camera error enters the people's relative placement.
-DRIFT_SIGMA = {"yaw": 0.002, "pos": 0.001, "free": 10.0}
+DRIFT_SIGMA = {"yaw": 0.008, "pos": 0.001, "free": 10.0}
 
 
 def drift_corrected(vis: torch.Tensor, P_global: torch.Tensor, P_cam: torch.Tensor, C_eq1: torch.Tensor
