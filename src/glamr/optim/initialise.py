@@ -2,7 +2,10 @@
 
 The trajectory prior psi_hat (the predictor's, every person placed in the world of the most visible one; or
 the static-camera trajectory), the cameras (Eq. 1, or one static level camera), and the observed start where
-the scene carries a measured camera motion (``cam_rel``).
+the scene carries a measured camera motion (``cam_rel``). Where nothing is measured and people are seen together,
+``optim.camera_init`` picks the start: ``drift`` (the predicted paths corrected by where those people stand
+relative to each other, :func:`~glamr.optim.camera_init.drift_corrected`; prior and start), ``consensus`` (the
+consensus cameras and the observed start) or ``eq1``.
 """
 from __future__ import annotations
 
