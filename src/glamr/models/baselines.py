@@ -85,12 +85,17 @@ def foot_rotations(body_pose: torch.Tensor) -> torch.Tensor:
     return torch.stack(out, dim=-3)
 
 
+def _hold_ends(x: torch.Tensor, k: int) -> torch.Tensor:
+    """``x (B, T, ...)`` with its first and last frame repeated ``k`` times before and after."""
+    return torch.cat([x[:, :1].expand(-1, k, *x.shape[2:]), x, x[:, -1:].expand(-1, k, *x.shape[2:])], dim=1)
+
+
 def _box_smooth(x: torch.Tensor, frames: int) -> torch.Tensor:
     """Moving average of ``x (B, T, ...)`` over ``frames`` (odd) frames along time, ends held."""
     if frames <= 1 or x.shape[1] < 2:
         return x
     k = frames // 2
-    p = torch.cat([x[:, :1].expand(-1, k, *x.shape[2:]), x, x[:, -1:].expand(-1, k, *x.shape[2:])], dim=1)
+    p = _hold_ends(x, k)
     c = torch.cumsum(torch.cat([torch.zeros_like(p[:, :1]), p], dim=1), dim=1)
     return (c[:, 2 * k + 1:] - c[:, :-2 * k - 1]) / (2 * k + 1)
 
@@ -100,8 +105,7 @@ def _median_smooth(x: torch.Tensor, frames: int) -> torch.Tensor:
     if frames <= 1 or x.shape[1] < 2:
         return x
     k = frames // 2
-    p = torch.cat([x[:, :1].expand(-1, k, *x.shape[2:]), x, x[:, -1:].expand(-1, k, *x.shape[2:])], dim=1)
-    return p.unfold(1, 2 * k + 1, 1).median(dim=-1).values
+    return _hold_ends(x, k).unfold(1, 2 * k + 1, 1).median(dim=-1).values
 
 
 def contact_odometry(joints_local: torch.Tensor, foot_rots: torch.Tensor | None = None,

@@ -276,9 +276,9 @@ def drift_corrected(vis: torch.Tensor, P_global: torch.Tensor, P_cam: torch.Tens
     """
     S, D = CONSENSUS_SIGMA, DRIFT_SIGMA
     F = vis.shape[1]
-    out = P_global.double().clone()
     if not bool(vis.any()):
         return P_global
+    out = P_global.double().clone()
     tilt, seen, obs = _yaw_observations(implied_cameras(P_global, P_cam), vis, C_eq1)
     theta, yaw_off = _smooth_split(obs, F, S["yaw"], D["free"], D["yaw"])
 
