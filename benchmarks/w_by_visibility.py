@@ -1,0 +1,122 @@
+"""Where a method's W-MPJPE100 comes from: frames where the person is occluded, seen alone, or seen together
+with someone else; and how well the people seen together move relative to each other within a chunk.
+
+    python benchmarks/w_by_visibility.py [RESULTS_DIR]
+
+RESULTS_DIR is an ``optimize.py`` results_dir (one folder of ``<sequence>.npz`` per method; default
+``outputs/demo/results``, what ``make demo`` writes); its scenes are rebuilt from the dataset, body and data
+config that ``optimize.py`` saved beside the results (``config.shard*.yaml``). For every method:
+
+- W-MPJPE100 (:func:`glamr.eval.metrics.w_mpjpe`, the WHAM protocol: chunks of 100 existing frames, each aligned
+  on its first two frames) pooled per frame over the frames where the person is occluded, visible with nobody
+  else visible, and visible together with at least one other person (a frame's class is read from the GT
+  visibility; the chunking and alignment are those of the whole track);
+- the chunk relative-motion error (m): for every pair of people, their co-visible frames cut into 100-frame
+  chunks; in each, the change of the pair's ground-plane offset (person a's pelvis minus person b's) since the
+  chunk's first frame, compared with the truth's after the best yaw rotation; mean distance per frame,
+  averaged over chunks. It reads what the shared view measures (people's motion relative to each other),
+  free of the world's yaw.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from omegaconf import OmegaConf
+
+from glamr.eval.metrics import w_mpjpe
+from glamr.eval.results import list_methods, load_result
+from glamr.scenes.datasets import load_dataset
+
+CHUNK = 100
+CLASSES = ("occluded", "alone", "together")
+
+
+def frame_classes(scene) -> list[np.ndarray]:
+    """Per person, over its track's frames: 0 occluded, 1 visible with nobody else, 2 visible with someone."""
+    F = int(scene.num_frames)
+    V = np.zeros((len(scene.persons), F), bool)
+    for i, p in enumerate(scene.persons):
+        V[i, np.asarray(p.frames)[np.asarray(p.vis, bool)]] = True
+    n = V.sum(0)
+    out = []
+    for i, p in enumerate(scene.persons):
+        f = np.asarray(p.frames)
+        v = V[i, f]
+        out.append(np.where(~v, 0, np.where(n[f] >= 2, 2, 1)))
+    return out
+
+
+def chunk_relative_errors(scene, joints: np.ndarray) -> list[float]:
+    """Per co-visible 100-frame chunk of every pair, the mean error (m) of the pair's relative motion since the
+    chunk's start, after the best yaw (see the module docstring)."""
+    F = int(scene.num_frames)
+    P = len(scene.persons)
+    V = np.zeros((P, F), bool)
+    G = np.full((P, F, 2), np.nan)
+    for i, p in enumerate(scene.persons):
+        f = np.asarray(p.frames)
+        V[i, f[np.asarray(p.vis, bool)]] = True
+        G[i, f] = np.asarray(p.gt_joints)[:, 0, :2]
+    errs = []
+    for a in range(P):
+        for b in range(a + 1, P):
+            both = np.nonzero(V[a] & V[b])[0]
+            for s in range(0, len(both) - 1, CHUNK):
+                idx = both[s:s + CHUNK]
+                dg = (G[a, idx] - G[b, idx]) - (G[a, idx[0]] - G[b, idx[0]])
+                q = joints[a, idx, 0, :2] - joints[b, idx, 0, :2]
+                dq = q - q[0]
+                th = np.arctan2((dq[:, 0] * dg[:, 1] - dq[:, 1] * dg[:, 0]).sum(), (dq * dg).sum())
+                c, s_ = np.cos(th), np.sin(th)
+                rq = np.stack([c * dq[:, 0] - s_ * dq[:, 1], s_ * dq[:, 0] + c * dq[:, 1]], -1)
+                errs.append(float(np.linalg.norm(rq - dg, axis=-1).mean()))
+    return errs
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("results_dir", nargs="?", default="outputs/demo/results")
+    a = ap.parse_args()
+    saved = sorted(Path(a.results_dir).glob("config.shard*.yaml"))
+    methods = list_methods(a.results_dir) if Path(a.results_dir).is_dir() else []
+    if not methods or not saved:
+        print(f"{a.results_dir}: no optimize.py results with their config.shard*.yaml here; run `make demo` or "
+              f"`python optimize.py ... results_dir={a.results_dir}` first", file=sys.stderr)
+        sys.exit(2)
+    cfg = OmegaConf.load(saved[0])
+    scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
+    print(f"{'method':18s} " + " ".join(f"{c + ' W-MPJPE100':>22s}" for c in CLASSES)
+          + f" {'all':>8s} {'chunk relative motion':>22s}")
+    for m in methods:
+        per = {c: [] for c in CLASSES}
+        rel: list[float] = []
+        for sc in scenes:
+            path = Path(a.results_dir) / m / f"{sc.name}.npz"
+            if not path.is_file():
+                continue
+            r = load_result(path, sc)
+            for i, (p, cls) in enumerate(zip(sc.persons, frame_classes(sc))):
+                f = np.asarray(p.frames)
+                pj = torch.as_tensor(r.joints[i, f], dtype=torch.float64)
+                if p.gt_joints is None or not bool(torch.isfinite(pj).all()):
+                    continue
+                e = w_mpjpe(pj, torch.as_tensor(p.gt_joints, dtype=torch.float64)).numpy()
+                for k, c in enumerate(CLASSES):
+                    per[c].append(e[cls == k])
+            rel += chunk_relative_errors(sc, r.joints)
+        cells = []
+        for c in CLASSES:
+            x = np.concatenate(per[c]) if per[c] else np.zeros(0)
+            cells.append(f"{x.mean():8.0f} mm ({len(x):6d} fr)" if len(x) else f"{'-':>22s}")
+        every = np.concatenate([np.concatenate(v) for v in per.values() if v])
+        relc = f"{np.mean(rel):.3f} m ({len(rel)} chunks)" if rel else "-"
+        print(f"{m:18s} " + " ".join(cells) + f" {every.mean():5.0f} mm {relc:>22s}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

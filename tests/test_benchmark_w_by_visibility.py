@@ -1,0 +1,52 @@
+"""benchmarks/w_by_visibility.py: frame classes and the chunk relative-motion error on a hand-made scene."""
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from w_by_visibility import chunk_relative_errors, frame_classes  # noqa: E402
+
+
+def _scene():
+    F = 240
+    t = np.arange(F, dtype=float)
+    def person(frames, vis, path):
+        j = np.zeros((len(frames), 24, 3))
+        j[:, :, :2] = path[frames][:, None]
+        return SimpleNamespace(frames=np.asarray(frames), vis=np.asarray(vis, bool), gt_joints=j)
+    a = np.stack([0.04 * t, np.zeros(F)], -1)  # walks along x
+    b = np.stack([np.zeros(F), 2.0 + 0.03 * t], -1)  # walks along y
+    frames_b = np.arange(40, F)
+    vis_a = np.ones(F, bool)
+    vis_a[100:120] = False
+    return SimpleNamespace(num_frames=F, persons=[person(np.arange(F), vis_a, a), person(frames_b, np.ones(len(frames_b)), b)])
+
+
+def _joints(scene):
+    J = np.full((2, scene.num_frames, 24, 3), np.nan)
+    for i, p in enumerate(scene.persons):
+        J[i, p.frames] = p.gt_joints
+    return J
+
+
+def test_frame_classes_read_who_is_seen_with_whom():
+    sc = _scene()
+    a, b = frame_classes(sc)
+    assert (a[:40] == 1).all() and (a[40:100] == 2).all() and (a[100:120] == 0).all() and (a[120:] == 2).all()
+    assert (b[:60] == 2).all() and (b[60:80] == 1).all() and len(b) == 200
+
+
+def test_chunk_relative_error_is_zero_for_the_truth_whatever_the_yaw_and_not_for_a_slow_walker():
+    sc = _scene()
+    J = _joints(sc)
+    assert max(chunk_relative_errors(sc, J)) < 1e-9
+    c, s = np.cos(0.7), np.sin(0.7)
+    Jr = J.copy()
+    Jr[..., 0], Jr[..., 1] = c * J[..., 0] - s * J[..., 1] + 5.0, s * J[..., 0] + c * J[..., 1] - 3.0
+    assert max(chunk_relative_errors(sc, Jr)) < 1e-9  # the world's yaw and position are not scored
+    slow = J.copy()
+    slow[1, :, :, 1] = 2.0 + 0.5 * (J[1, :, :, 1] - 2.0)  # person b at half speed
+    errs = chunk_relative_errors(sc, slow)
+    assert len(errs) == 2 and min(errs) > 0.1
