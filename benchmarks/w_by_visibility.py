@@ -53,7 +53,7 @@ def frame_classes(scene) -> list[np.ndarray]:
 
 def chunk_relative_errors(scene, joints: np.ndarray) -> list[float]:
     """Per co-visible 100-frame chunk of every pair, the mean error (m) of the pair's relative motion since the
-    chunk's start, after the best yaw (see the module docstring)."""
+    chunk's start, after the best yaw (see the module docstring). ``joints (P, F, 24, 3)``: the result's."""
     F = int(scene.num_frames)
     P = len(scene.persons)
     V = np.zeros((P, F), bool)
@@ -61,13 +61,17 @@ def chunk_relative_errors(scene, joints: np.ndarray) -> list[float]:
     for i, p in enumerate(scene.persons):
         f = np.asarray(p.frames)
         V[i, f[np.asarray(p.vis, bool)]] = True
-        G[i, f] = np.asarray(p.gt_joints)[:, 0, :2]
+        if p.gt_joints is not None:
+            G[i, f] = np.asarray(p.gt_joints)[:, 0, :2]
     errs = []
     for a in range(P):
         for b in range(a + 1, P):
             both = np.nonzero(V[a] & V[b])[0]
             for s in range(0, len(both) - 1, CHUNK):
                 idx = both[s:s + CHUNK]
+                if len(idx) < 2 or not (np.isfinite(G[[a, b]][:, idx]).all()
+                                        and np.isfinite(joints[[a, b]][:, idx, 0, :2]).all()):
+                    continue  # a one-frame tail, a person without GT, or one the method left out
                 dg = (G[a, idx] - G[b, idx]) - (G[a, idx[0]] - G[b, idx[0]])
                 q = joints[a, idx, 0, :2] - joints[b, idx, 0, :2]
                 dq = q - q[0]
@@ -113,7 +117,7 @@ def main() -> None:
         for c in CLASSES:
             x = np.concatenate(per[c]) if per[c] else np.zeros(0)
             cells.append(f"{x.mean():8.0f} mm ({len(x):6d} fr)" if len(x) else f"{'-':>22s}")
-        every = np.concatenate([np.concatenate(v) for v in per.values() if v])
+        every = np.concatenate([np.concatenate(v) for v in per.values() if v]) if any(per.values()) else np.zeros(1)
         relc = f"{np.mean(rel):.3f} m ({len(rel)} chunks)" if rel else "-"
         print(f"{m:18s} " + " ".join(cells) + f" {every.mean():5.0f} mm {relc:>22s}", flush=True)
 

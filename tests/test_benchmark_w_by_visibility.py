@@ -50,3 +50,13 @@ def test_chunk_relative_error_is_zero_for_the_truth_whatever_the_yaw_and_not_for
     slow[1, :, :, 1] = 2.0 + 0.5 * (J[1, :, :, 1] - 2.0)  # person b at half speed
     errs = chunk_relative_errors(sc, slow)
     assert len(errs) == 2 and min(errs) > 0.1
+
+
+def test_left_out_people_and_one_frame_tails_are_not_scored():
+    sc = _scene()
+    J = _joints(sc)
+    J[1] = np.nan  # the method left person b out
+    assert chunk_relative_errors(sc, J) == []
+    sc.persons[0].vis[:] = True
+    sc.persons[0].vis[140:] = False  # co-visible frames 40..139 and nothing else: one full chunk
+    assert len(chunk_relative_errors(sc, _joints(sc))) == 1
