@@ -36,12 +36,17 @@ CHUNK = 100
 CLASSES = ("occluded", "alone", "together")
 
 
-def frame_classes(scene) -> list[np.ndarray]:
-    """Per person, over its track's frames: 0 occluded, 1 visible with nobody else, 2 visible with someone."""
-    F = int(scene.num_frames)
-    V = np.zeros((len(scene.persons), F), bool)
+def _visible(scene) -> np.ndarray:
+    """``(P, F)`` bool: person i is visible at scene frame t."""
+    V = np.zeros((len(scene.persons), int(scene.num_frames)), bool)
     for i, p in enumerate(scene.persons):
         V[i, np.asarray(p.frames)[np.asarray(p.vis, bool)]] = True
+    return V
+
+
+def frame_classes(scene) -> list[np.ndarray]:
+    """Per person, over its track's frames: 0 occluded, 1 visible with nobody else, 2 visible with someone."""
+    V = _visible(scene)
     n = V.sum(0)
     out = []
     for i, p in enumerate(scene.persons):
@@ -54,15 +59,12 @@ def frame_classes(scene) -> list[np.ndarray]:
 def chunk_relative_errors(scene, joints: np.ndarray) -> list[float]:
     """Per co-visible 100-frame chunk of every pair, the mean error (m) of the pair's relative motion since the
     chunk's start, after the best yaw (see the module docstring). ``joints (P, F, 24, 3)``: the result's."""
-    F = int(scene.num_frames)
+    V = _visible(scene)
     P = len(scene.persons)
-    V = np.zeros((P, F), bool)
-    G = np.full((P, F, 2), np.nan)
+    G = np.full((P, V.shape[1], 2), np.nan)
     for i, p in enumerate(scene.persons):
-        f = np.asarray(p.frames)
-        V[i, f[np.asarray(p.vis, bool)]] = True
         if p.gt_joints is not None:
-            G[i, f] = np.asarray(p.gt_joints)[:, 0, :2]
+            G[i, np.asarray(p.frames)] = np.asarray(p.gt_joints)[:, 0, :2]
     errs = []
     for a in range(P):
         for b in range(a + 1, P):
