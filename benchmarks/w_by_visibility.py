@@ -119,9 +119,10 @@ def main() -> None:
         for c in CLASSES:
             x = np.concatenate(per[c]) if per[c] else np.zeros(0)
             cells.append(f"{x.mean():8.0f} mm ({len(x):6d} fr)" if len(x) else f"{'-':>22s}")
-        every = np.concatenate([np.concatenate(v) for v in per.values() if v]) if any(per.values()) else np.zeros(1)
+        scored = [x for v in per.values() for x in v]
+        every = f"{np.concatenate(scored).mean():5.0f} mm" if scored else f"{'-':>8s}"
         relc = f"{np.mean(rel):.3f} m ({len(rel)} chunks)" if rel else "-"
-        print(f"{m:18s} " + " ".join(cells) + f" {every.mean():5.0f} mm {relc:>22s}", flush=True)
+        print(f"{m:18s} " + " ".join(cells) + f" {every} {relc:>22s}", flush=True)
 
 
 if __name__ == "__main__":

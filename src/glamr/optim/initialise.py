@@ -117,17 +117,6 @@ def _padded_psi(b: SceneBatch, psi_list: list[torch.Tensor]) -> torch.Tensor:
     return psi
 
 
-def _ego_tracks(b: SceneBatch, P_g: torch.Tensor, psi: torch.Tensor) -> torch.Tensor:
-    """``psi`` ``(P, F, 10)`` with every track's frames replaced by the egocentric form of the world poses ``P_g``
-    ``(P, F, 4, 4)`` (pelvis -> root translation by ``j0``); the padding outside the tracks is kept."""
-    out = psi.clone()
-    for k in range(b.num_people):
-        fr = b.frames(k)
-        if len(fr):
-            out[k, fr] = global_to_ego(P_g[k, fr, :3, 3] - b.j0[k], P_g[k, fr, :3, :3]).to(out.dtype)
-    return out
-
-
 def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor, sigma: float = 0.0) -> torch.Tensor:
     """Egocentric trajectories ``(P, F, 10)`` that follow the people as the cameras ``T_c2w`` see them.
 
@@ -286,7 +275,8 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
           and bool((b.vis.sum(0) >= 2).any())):  # only people seen together show the camera apart from a drift
         if optim.camera_init == "drift":  # the prior and the start: the predicted paths, corrected
             P_g = drift_corrected(b.vis, P_g, P_c, T_c2w)
-            psi = _ego_tracks(b, P_g, psi)
+            psi = _padded_psi(b, [global_to_ego(P_g[k, b.frames(k), :3, 3] - b.j0[k], P_g[k, b.frames(k), :3, :3])
+                                  for k in range(b.num_people)])
             C_imp = implied_cameras(P_g, P_c)
             T_c2w = consensus_cameras(C_imp, b.vis, P_g, P_c, init_cameras(C_imp, b.vis, gaps=optim.camera_gaps))
             psi_init = psi
