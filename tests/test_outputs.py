@@ -139,10 +139,16 @@ def test_claims_split_concurrent_runs_and_free_dead_ones(tmp_path, scenes_and_cf
     # a live run (this process, another run's token) holds the first sequence; a killed one held the second
     (folder / f".{names[0]}.claim").write_text(json.dumps({"host": host, "pid": os.getpid(), "token": "other"}))
     (folder / f".{names[1]}.claim").write_text(json.dumps({"host": host, "pid": _dead_pid(), "token": "dead"}))
+    partial = folder / f".{names[1]}.npz.k1lled.npz"  # the killed run's unfinished atomic write
+    partial.write_bytes(b"PK\x03\x04")
+    others = folder / f".{names[0]}.npz.w0rking.npz"  # the live run's write in progress
+    others.write_bytes(b"PK\x03\x04")
     s1 = optimize(_optimize_cfg(tmp_path, cache))
     assert (s1["optimized"], s1["claimed_by_other_runs"]) == (1, 1)
     assert not (folder / f"{names[0]}.npz").exists() and (folder / f"{names[1]}.npz").is_file()
     assert not (folder / f".{names[1]}.claim").exists()  # released once written
+    assert not partial.exists() and others.exists()  # the taken-over claim's leftovers go, a live run's stay
+    others.unlink()
     assert (folder / f".{names[0]}.claim").exists()  # another run's claim is left alone
 
     # a claim from another host is honoured until it is older than claim_stale_s

@@ -120,6 +120,8 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
                 claims.release(claim)
                 skipped += 1
                 continue
+            for partial in out.parent.glob(f".{out.name}.*{out.suffix}"):
+                partial.unlink(missing_ok=True)  # a killed holder's unfinished write; the claim's holder owns them
             try:
                 result, info = optimize_from_config(sc, networks, cfg, name)
                 result.meta["config"] = {"optim": OmegaConf.to_container(cfg.optim, resolve=True),
