@@ -324,6 +324,7 @@ def test_observed_root_fades_each_side_of_a_gap_between_two_sightings():
 
 @pytest.mark.parametrize("override,key", [("optim.observed_root_fade=-3", "optim.observed_root_fade"),
                                           ("optim.root_smooth_sigma=-1", "optim.root_smooth_sigma"),
+                                          ("optim.occluded_step_context=-1", "optim.occluded_step_context"),
                                           ("optim.camera_gaps=hold", "optim.camera_gaps"),
                                           ("optim.camera_init=mean", "optim.camera_init"),
                                           ("optim.stages.main.iters=-1", "optim.stages.main.iters"),
@@ -548,3 +549,66 @@ def test_the_observed_start_smooths_the_per_frame_depth_error_away():
     assert float(err.max()) < 0.06 and float(err.mean()) < 0.03
     steps = (smooth[0, 1:, :2] - smooth[0, :-1, :2]).norm(dim=-1)
     assert float(steps.max()) < 0.06  # across the gap too: no jump
+
+
+def test_occluded_steps_bridge_the_gap_from_the_steps_around_it():
+    """A walker whose infilled poses read as standing in a gap: the steps there blend from the mean step before
+    the gap into the mean after it; a gap at the track's end holds the last side; frame 0 and seen frames stay."""
+    from glamr.optim.prepare import bridge_occluded_steps
+
+    T = 40
+    psi = torch.zeros(T, 10)
+    psi[:, 1] = 0.04  # walking 0.04 m per frame forward ...
+    psi[19:, 1] = 0.06  # ... then 0.06 from the gap's end on
+    psi[0, :2] = torch.tensor([3.0, 4.0])  # the placement
+    vis = torch.ones(T, dtype=torch.bool)
+    vis[10:19] = False  # a 9-frame gap
+    vis[35:] = False  # the track's end
+    pred = psi.clone()
+    pred[10:19, :2] = 0.0  # the predictor read the infilled poses as standing
+    pred[35:, :2] = 0.0
+    out = bridge_occluded_steps(pred, vis, context=5)
+    assert torch.equal(out[vis], pred[vis]) and torch.equal(out[0], pred[0])
+    assert torch.allclose(out[10:19, 1], 0.04 + (0.06 - 0.04) * torch.arange(1, 10) / 10.0)
+    assert torch.allclose(out[10:19, 0], torch.zeros(9))
+    assert torch.allclose(out[35:, 1], torch.full((5,), 0.06))
+    assert torch.equal(out[:, 2:], pred[:, 2:])  # height, heading change and tilt stay the predictor's
+    assert torch.equal(bridge_occluded_steps(pred, torch.zeros(T, dtype=torch.bool), 5), pred)
+
+
+def test_occluded_step_context_reaches_the_prepared_prior(tmp_path, tiny_ckpts, monkeypatch):
+    """optim.occluded_step_context through the composed config: the predicted steps of the scene's occluded
+    frames are bridged in the batch stage 5 fits; 0 keeps the predictor's."""
+    import glamr.models.traj_pred as tp
+    from glamr.body import build_body_model
+    from glamr.config.optim import method_config
+    from glamr.optim.pipeline import Networks
+    from glamr.optim.prepare import prepare_scene
+    from glamr.optimize import load_network
+    from glamr.scenes.datasets import load_dataset
+
+    def reads_standing(model, body_pose, **kw):  # a walk read as standing on the infilled frames 20-49
+        psi = torch.zeros(body_pose.shape[0], 10)
+        psi[1:, 1] = 0.04
+        psi[20:50, 1] = 0.0
+        psi[:, 4], psi[:, 7] = 1.0, 1.0
+        return {"psi": psi[None]}
+
+    monkeypatch.setattr(tp, "predict_trajectory", reads_standing)
+    cfg = optimize_cfg(tmp_path, tiny_ckpts, ["dataset.num_sequences=1", "dataset.people=[1,1]"])
+    sc = load_dataset(cfg.dataset, cfg.body, None)[0]
+    p = sc.persons[0]
+    p.vis[:] = True
+    p.vis[20:50] = False
+    nets = Networks(build_body_model(cfg.body), load_network(cfg, "infiller_ckpt"), load_network(cfg, "traj_pred_ckpt"))
+    method = method_config(cfg.methods.glamr, "glamr")
+
+    def steps(extra):
+        o = optim_config(compose("optimize", ["optim.pose_smooth_sigma=0", *extra]).optim)
+        return prepare_scene(sc, [0], nets, method, o, 0, 0).psi_pred[0, p.frames, 1]
+
+    off, on = steps([]), steps(["optim.occluded_step_context=0.5"])
+    gap = slice(20, 50)
+    assert float(off[gap].abs().max()) < 1e-6  # the predictor read the gap as standing
+    assert torch.allclose(on[gap], torch.full_like(on[gap], 0.04), atol=1e-5)
+    assert torch.equal(on[p.vis], off[p.vis])

@@ -97,6 +97,10 @@ class OptimConfig:
     # Gaussian smoothing of the observed root positions over each track's visible frames (a steady walk is kept
     # as it is, the per-frame depth error is not; 0: off)
     observed_smooth_sigma: float = 20.0
+    # seconds; > 0: on frames where a person is not seen, the predicted steps (psi's dx, dy) are replaced by the
+    # mean step over this many seconds of visible frames before and after the gap, blended linearly across it
+    # (one side: held); the predictor reads infilled poses, which walk less than the person did. 0: off
+    occluded_step_context: float = 0.0
     # frames; the spans of term vo_chain (each the cameras' pose change over that many frames vs the measured
     # steps chained); a span as long as the clip or longer is scored once over the whole clip
     vo_windows: List[int] = field(default_factory=lambda: [4, 16, 64, 256, 1024])
@@ -153,6 +157,8 @@ def optim_config(cfg: Any) -> OptimConfig:
             raise ValueError(f"optim.{key}={getattr(o, key)}: a smoothing width in frames must be >= 0 (0: off)")
     if o.observed_root_fade is not None and o.observed_root_fade <= 0:
         raise ValueError(f"optim.observed_root_fade={o.observed_root_fade}: must be > 0 frames, or null (off)")
+    if o.occluded_step_context < 0:
+        raise ValueError(f"optim.occluded_step_context={o.occluded_step_context}: seconds >= 0 (0: off)")
     if o.camera_gaps not in ("interpolate", "copy"):
         raise ValueError(f"optim.camera_gaps={o.camera_gaps!r}: choose one of ['interpolate', 'copy']")
     if o.camera_init not in CAMERA_INIT:

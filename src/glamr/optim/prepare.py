@@ -17,7 +17,7 @@ from ..config.optim import MethodConfig, OptimConfig
 from ..geometry import aa_to_matrix, slerp_fill, smooth_rotations
 from ..scenes.record import PersonTrack, SceneRecord
 
-__all__ = ["SceneBatch", "prepare_scene"]
+__all__ = ["SceneBatch", "prepare_scene", "bridge_occluded_steps"]
 
 
 @dataclass
@@ -52,6 +52,38 @@ class SceneBatch:
     def frames(self, k: int) -> torch.Tensor:
         """Frame indices ``(T_k,)`` of person ``k``'s track."""
         return torch.nonzero(self.exists[k]).squeeze(-1)
+
+
+def bridge_occluded_steps(psi: torch.Tensor, vis: torch.Tensor, context: int) -> torch.Tensor:
+    """``psi (T, 10)`` with its steps dx, dy on the frames where ``vis (T,)`` is False replaced: across each gap
+    the mean step over the ``context`` visible frames before it blends linearly into the mean over the
+    ``context`` after it (a gap at either end of the track holds the one side; frame 0, the track's placement,
+    is kept). A person seen nowhere keeps the predicted steps."""
+    out = psi.clone()
+    T = int(vis.shape[0])
+    seen = torch.nonzero(vis).squeeze(-1)
+    if len(seen) == 0:
+        return out
+    t = 0
+    while t < T:
+        if bool(vis[t]):
+            t += 1
+            continue
+        a = t
+        while t < T and not bool(vis[t]):
+            t += 1
+        before = seen[(seen < a) & (seen >= 1)][-context:]
+        after = seen[seen >= t][:context]
+        sides = [psi[f, :2].mean(0) if len(f) else None for f in (before, after)]
+        lo = sides[0] if sides[0] is not None else sides[1]
+        hi = sides[1] if sides[1] is not None else sides[0]
+        if lo is None:
+            continue
+        w = (torch.arange(a, t, dtype=psi.dtype) - a + 1) / (t - a + 1)
+        steps = (1 - w)[:, None] * lo + w[:, None] * hi
+        keep = torch.arange(a, t) >= 1
+        out[a:t, :2] = torch.where(keep[:, None], steps, psi[a:t, :2])
+    return out
 
 
 def _prepare_person(p: PersonTrack, networks: Any, method: MethodConfig, optim: OptimConfig, fps: float,
@@ -91,6 +123,8 @@ def _prepare_person(p: PersonTrack, networks: Any, method: MethodConfig, optim: 
         g = torch.Generator().manual_seed(seed + 1)
         psi = predict_trajectory(networks.traj_pred, full, betas=betas, num_samples=1, mean=True, generator=g,
                                  fps=fps)["psi"][0].to(dt)
+        if optim.occluded_step_context > 0:
+            psi = bridge_occluded_steps(psi, vis, max(1, round(float(optim.occluded_step_context) * fps)))
     return dict(frames=torch.as_tensor(np.asarray(p.frames)), vis=vis, body_pose=full, betas=betas.numpy(),
                 c_R=c_R, c_pelvis=c_pelvis, kp2d=torch.nan_to_num(torch.as_tensor(np.asarray(p.kp2d, np.float32))),
                 j0=j0, body_joints=body_joints, psi=psi, samples=samples)
