@@ -20,7 +20,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from .config import config_dir, register_configs
 from .utils.errors import MissingFileError, UserError, report_user_errors
-from .utils.io import ensure_writable_dir, locked, output_key, safe_name, write_json_atomic, write_text_atomic
+from .utils.io import (ensure_writable_dir, locked, output_key, safe_name, unfinished_writes, write_json_atomic,
+                       write_text_atomic)
 
 log = logging.getLogger(__name__)
 
@@ -120,8 +121,8 @@ def optimize(cfg: DictConfig) -> dict[str, Any]:
                 claims.release(claim)
                 skipped += 1
                 continue
-            for partial in out.parent.glob(f".{out.name}.*{out.suffix}"):
-                partial.unlink(missing_ok=True)  # a killed holder's unfinished write; the claim's holder owns them
+            for partial in unfinished_writes(out):  # a killed holder's; the claim's holder owns them now
+                partial.unlink(missing_ok=True)
             try:
                 result, info = optimize_from_config(sc, networks, cfg, name)
                 result.meta["config"] = {"optim": OmegaConf.to_container(cfg.optim, resolve=True),

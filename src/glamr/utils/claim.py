@@ -4,7 +4,7 @@ Before computing ``<results>/<method>/<sequence>.npz`` a run creates ``.<sequenc
 (``O_CREAT | O_EXCL``: one run wins) and removes it when the result is written or the run stops. A claim
 left by a run that died (``kill -9``, a lost node) is not held forever: on the same host it is free once its
 process is gone; from another host once its file is older than ``stale_s`` seconds. The run that takes a claim
-over also removes the dead holder's unfinished atomic write of that result (``.<sequence>.npz.*.npz``).
+over also removes the dead holder's unfinished atomic write of that result (:func:`glamr.utils.io.unfinished_writes`).
 """
 from __future__ import annotations
 

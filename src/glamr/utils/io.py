@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import glob
 import hashlib
 import json
 import os
@@ -20,8 +21,8 @@ import numpy as np
 
 from .errors import UserError
 
-__all__ = ["OutputError", "atomic_path", "save_npz_atomic", "write_text_atomic", "write_json_atomic",
-           "ensure_writable_dir", "file_mode", "safe_name", "check_safe_name", "locked"]
+__all__ = ["OutputError", "atomic_path", "unfinished_writes", "save_npz_atomic", "write_text_atomic",
+           "write_json_atomic", "ensure_writable_dir", "file_mode", "safe_name", "check_safe_name", "locked"]
 
 
 class OutputError(UserError):
@@ -103,6 +104,14 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def unfinished_writes(path: str | os.PathLike, suffix: str | None = None) -> list[Path]:
+    """The temporary files :func:`atomic_path` (same ``suffix``) leaves beside ``path`` when its process is
+    killed before the rename: to be removed by whoever now owns ``path``."""
+    path = Path(path)
+    tail = suffix or path.suffix or ".tmp"
+    return sorted(path.parent.glob(f".{glob.escape(path.name)}.*{glob.escape(tail)}"))
 
 
 def _fsync(path: Path) -> None:
