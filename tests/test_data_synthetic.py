@@ -78,35 +78,40 @@ def test_variety(seqs):
 
 
 def test_foot_sliding_small(seqs):
-    """Mean horizontal speed of the stance foot < 0.1 m/s; of any ankle at sole height (which also catches
-    swing feet skimming the ground just before touch-down) < 0.2 m/s."""
+    """Mean horizontal speed of the stance foot's toe (what a stance foot stands on, flat or rolling over it)
+    < 0.05 m/s; of any ankle at sole height (which also catches swing feet skimming the ground just before
+    touch-down) < 0.2 m/s."""
     body = SkeletonBodyModel()
     labelled, detected = [], []
     for s in seqs:
         j = sequence_joints(body, s)
         ankles = j[:, [7, 8]]
         v = np.linalg.norm(np.diff(ankles[..., :2], axis=0), axis=-1) * 30  # (T-1, 2)
+        v_toe = np.linalg.norm(np.diff(j[:, [10, 11], :2], axis=0), axis=-1) * 30
         c = s.meta["contact"]
-        labelled.append(v[c[1:] & c[:-1]])
+        labelled.append(v_toe[c[1:] & c[:-1]])
         h = ankles[..., 2]
         ground = np.percentile(h, 5)
         near = (h[1:] < ground + 0.005) & (h[:-1] < ground + 0.005)  # ankle at sole height in both frames
         detected.append(v[near])
     lab, det = np.concatenate(labelled).mean(), np.concatenate(detected).mean()
     print(f"foot sliding: labelled contact {lab:.3f} m/s, height-detected contact {det:.3f} m/s")
-    assert lab < 0.1 and det < 0.2
+    assert lab < 0.05 and det < 0.2
 
 
 def test_planted_feet_keep_their_yaw_through_turns(seqs):
     """Turns show in the body pose: a stance foot does not spin on the ground while the pelvis turns over it
-    (so heading change is observable from the body pose alone, as the trajectory predictor needs)."""
+    (so heading change is observable from the body pose alone, as the trajectory predictor needs). The foot's
+    yaw is that of its ankle frame's lateral axis, the axis it pitches about as the heel rises."""
     body = SkeletonBodyModel()
     foot_rate, heading_rate = [], []
     for s in seqs:
-        j = sequence_joints(body, s)
+        out = body(torch.as_tensor(s.body_pose), global_orient=torch.as_tensor(s.root_orient),
+                   transl=torch.as_tensor(s.trans))
+        j, G = out.joints.numpy(), out.global_rots.numpy()
         c = s.meta["contact"]
-        for ankle, toe, k in ((7, 10, 0), (8, 11, 1)):
-            v = j[:, toe, :2] - j[:, ankle, :2]
+        for ankle, k in ((7, 0), (8, 1)):
+            v = G[:, ankle, :2, 0]
             yaw = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
             foot_rate.append(np.abs(np.diff(yaw))[c[1:, k] & c[:-1, k]] * 30)
         across = j[:, 1, :2] - j[:, 2, :2]  # pelvis left-right axis
@@ -116,6 +121,46 @@ def test_planted_feet_keep_their_yaw_through_turns(seqs):
     print(f"stance-foot yaw rate {foot:.1f} deg/s, pelvis yaw rate {head:.1f} deg/s")
     assert foot < 5.0 and head > 3 * foot
 
+
+
+def test_walkers_stride_from_the_knee_and_the_foot_not_the_hip_alone():
+    """Walking forwards at 0.9-1.6 m/s the thigh swings 26-40 degrees per metre of stride, about as captured
+    walkers' do (the Bandai-Namco walks, measured the same way: 34, docs/RESULTS.md; without the roll-over
+    over the toe this generator's walkers swing 43), and the stance heel rises before toe-off while the toe
+    stays on the ground."""
+    body = SkeletonBodyModel()
+    per_metre, heel_rise = [], []
+    for s in generate_motion(48, 300, seed=5):
+        out = body(torch.as_tensor(s.body_pose), global_orient=torch.as_tensor(s.root_orient),
+                   transl=torch.as_tensor(s.trans))
+        j = out.joints.numpy()
+        fwd = out.global_rots.numpy()[:, 0, :2, 2]
+        fwd /= np.linalg.norm(fwd, axis=1, keepdims=True)
+        for kind, a, b in s.meta["activities"]:
+            a, b = a + 20, b - 20
+            if kind != "walk" or b - a < 60:
+                continue
+            step = np.diff(j[a:b, 0, :2], axis=0)
+            speed = np.linalg.norm(step, axis=1).sum() * 30 / (b - a - 1)
+            if not 0.9 <= speed < 1.6 or (step.sum(0) @ fwd[a:b].mean(0)) < 0:  # forwards only
+                continue
+            sep = ((j[a:b, 7, :2] - j[a:b, 8, :2]) * fwd[a:b]).sum(1)
+            strides = np.sum(np.diff(np.sign(sep - sep.mean())) != 0) / 2
+            thigh = []
+            for hip, knee in ((1, 4), (2, 5)):
+                bone = j[a:b, knee] - j[a:b, hip]
+                ang = np.degrees(np.arctan2((bone[:, :2] * fwd[a:b]).sum(1), -bone[:, 2]))
+                thigh.append(np.percentile(ang, 97) - np.percentile(ang, 3))
+            per_metre.append(np.mean(thigh) / (speed * (b - a) / 30 / strides))
+            for ankle, toe, k in ((7, 10, 0), (8, 11, 1)):
+                c = s.meta["contact"][a:b, k]
+                on = c & (j[a:b, toe, 2] < j[a:b, [10, 11], 2].min() + 0.01)  # toe on the ground
+                heel_rise.append(np.ptp(j[a:b, ankle, 2][on]))
+    print(f"thigh swing {np.median(per_metre):.1f} deg per metre of stride ({len(per_metre)} walks), "
+          f"ankle rise over a standing toe {np.median(heel_rise) * 100:.1f} cm")
+    assert len(per_metre) >= 5
+    assert 26.0 < np.median(per_metre) < 40.0
+    assert np.median(heel_rise) > 0.03
 
 def test_regenerate_turning_adds_the_turn_to_the_plan():
     from glamr.data.synthetic import regenerate_turning

@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["CACHE_VERSION", "MotionArrays", "cache_folder", "prepare_cache", "load_split", "sequences_to_arrays"]
 
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 #: data keys that change what a source yields (everything else, e.g. batch size, does not)
 _SOURCE_KEYS = ("source", "root", "num_sequences", "num_frames", "seed", "val_fraction", "test_fraction",
                 "test_subsets", "val_subsets", "up_axis", "fps_override", "joint_map", "unit_scale", "target_fps", "sources")

@@ -4,7 +4,10 @@ Each sequence is a random plan of activities (standing idle, walking forwards or
 side steps, turning on the spot, jumps) with smooth transitions (starting, stopping, speeding up),
 smooth heading changes, and arm gestures (wave, point, reach up, clap) laid over them. Legs follow a gait
 cycle with a speed-dependent stride, cadence and duty factor (stance fraction); knees flex in swing, arms
-swing against the legs, the torso leans with speed and into turns.
+swing against the legs, the torso leans with speed and into turns. Stepping forwards, the stance foot rolls
+over its toe in the second half of stance (the heel rises, the knee flexes into the swing), so the stride
+comes from the knee and the foot as well as the hip's sweep, as in human gait (at walking speeds the thigh
+swings about as many degrees per metre of stride as in captured walks: docs/RESULTS.md, generator v10).
 
 Turns show in the body pose, as in real motion (the trajectory predictor sees the body pose only): a foot
 on the ground keeps its world yaw while the pelvis turns over it (the hip turns the other way), the swing
@@ -12,9 +15,9 @@ foot is turned to where the body will face half-way through its next stance, and
 into the turn.
 
 Foot contact: the root is moved so that the feet in stance stay where they were put down (the root
-displacement is the weighted mean of the stance ankles' displacement in the body's own motion, stance
-feet kept flat), and vertically so that the lowest foot point touches the ground; flight phases (running,
-jumps) are ballistic. Body proportions vary per sequence through the body model's shape vector.
+displacement is the weighted mean of the stance toes' displacement in the body's own motion: a flat foot's
+toe moves with its ankle, a rolling foot turns about it), and vertically so that the lowest foot point
+touches the ground; flight phases (running, jumps) are ballistic. Body proportions vary per sequence through the body model's shape vector.
 
 World frame: z up, metres, 30 fps. A person standing with heading ``phi`` has
 ``root_orient = rot_z(phi) @ rot_x(+90 deg)`` (SMPL's y-up body frame stood up in the z-up world).
@@ -42,6 +45,11 @@ ACTIVITIES = ("idle", "walk", "run", "sidestep", "turn", "jump")
 #: relative frequency of each activity in a plan
 _ACTIVITY_P = {"idle": 0.17, "walk": 0.33, "run": 0.16, "sidestep": 0.12, "turn": 0.1, "jump": 0.12}
 _DEG = math.pi / 180.0
+#: the hip's fore-aft sweep relative to a straight leg's that alone would make the stride
+_HIP_SWEEP = 0.7
+#: knee flexion and heel rise at toe-off, walking or running forwards: the stance foot rolls over its toe
+_ROLL_KNEE = 25 * _DEG
+_ROLL_HEEL = 45 * _DEG
 
 
 # ----------------------------------------------------------------------------------------------- rotations
@@ -155,15 +163,19 @@ def _foot_yaw(heading: np.ndarray, stance: np.ndarray) -> np.ndarray:
     return rel
 
 
-def _leg(phase: np.ndarray, duty: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Gait pattern of one leg at cycle phase ``phase`` in [0, 1): sweep s, lift l, stance mask, weight, swing u."""
+def _leg(phase: np.ndarray, duty: np.ndarray
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gait pattern of one leg at cycle phase ``phase`` in [0, 1): sweep s, lift l, stance mask, weight, swing u,
+    and the roll-over r (0 until mid-stance, rising to 1 at toe-off, falling back to 0 over early swing)."""
     stance = phase < duty
     ps = np.clip(phase / duty, 0.0, 1.0)
     u = np.clip((phase - duty) / (1.0 - duty), 0.0, 1.0)
     s = np.where(stance, 1.0 - 2.0 * ps, _hermite_swing(u, -2.0 * (1.0 - duty) / duty))
     lift = np.where(stance, 0.0, np.sqrt(np.sin(math.pi * u)))  # foot clears the ground until touch-down
     weight = np.where(stance, np.sin(math.pi * ps) + 0.05, 0.0)
-    return s, lift, stance, weight, u
+    roll = np.where(stance, _smoothstep(np.clip(2.0 * ps - 1.0, 0.0, 1.0)),
+                    1.0 - _smoothstep(np.clip(u / 0.4, 0.0, 1.0)))
+    return s, lift, stance, weight, u, roll
 
 
 def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, name: str,
@@ -232,7 +244,7 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
         body.rest_joints(None).double().numpy()
     leg_len = float(np.linalg.norm(rest[1] - rest[4]) + np.linalg.norm(rest[4] - rest[7]))
     amp = np.arcsin(np.clip(speed * duty / (2.0 * leg_len * freq * np.maximum(gait, 1e-3)), 0.0, math.sin(40 * _DEG)))
-    amp *= gait
+    amp *= gait * _HIP_SWEEP
     cyc = np.cumsum(freq) * dt + rng.random()
     legs = {side: _leg(np.mod(cyc + off, 1.0), duty) for side, off in (("L", 0.0), ("R", 0.5))}
     lift_knee = (55 + 45 * run) * _DEG * knee_gain
@@ -249,14 +261,17 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
     contact_w = np.zeros((T, 2))
     stance_mask = np.zeros((T, 2), bool)
     for k, (side, sign) in enumerate((("L", 1.0), ("R", -1.0))):
-        s, lift, stance, w, u = legs[side]
+        s, lift, stance, w, u, roll = legs[side]
         lift = lift * gait
+        roll = roll * gait * np.clip(cos_d, 0.0, 1.0)  # stepping forwards only
         flex = amp * s * cos_d + lift_hip * lift + crouch * 70 * _DEG + tuck * 25 * _DEG
         lateral_world = amp * (sin_d * s + np.abs(sin_d) * sign)  # + = foot towards the body's left
         outward = sign * lateral_world + width + sign * sway
         knee = gait * (stance_knee * np.where(stance, np.sin(math.pi * np.clip(np.mod(cyc + (0 if side == "L" else .5), 1) / duty, 0, 1)), 0)
                        + lift_knee * lift) + crouch * 110 * _DEG + tuck * 50 * _DEG
+        knee = np.maximum(knee, _ROLL_KNEE * knee_gain * roll)
         toe_off = np.where(stance, 0.0, gait * 18 * _DEG * np.sin(math.pi * np.clip(u / 0.35, 0, 1)) * (u < 0.35))
+        toe_off = np.maximum(toe_off, _ROLL_HEEL * roll)
         ankle = flex - knee - pelvis_pitch + toe_off - gait * 6 * _DEG * lift + tuck * 20 * _DEG
         hip_R = _rz(outward) @ _rx(-flex)
         knee_R, ankle_R = _rx(knee), _rx(ankle)
@@ -353,7 +368,8 @@ def _one_motion(rng: np.random.Generator, T: int, fps: float, body: BodyModel, n
     ankles, toes = j0[:, [7, 8]], j0[:, [10, 11]]
     floor_y = rest[[10, 11], 1].mean() - 0.02 * (rest[15, 1] - rest[10, 1]) / 0.878
     ankle_off, toe_off_h = rest[7, 1] - floor_y, rest[10, 1] - floor_y
-    d_anchor = np.diff(ankles[..., :2], axis=0)  # (T-1, 2, 2)
+    # a stance foot stands on its toe: flat, the toe moves with the ankle; rolling, the foot turns about it
+    d_anchor = np.diff(toes[..., :2], axis=0)  # (T-1, 2, 2)
     wsum = contact_w[1:].sum(1)
     disp = np.zeros((T, 2))
     forward_w = R_root[:, :2, 2]  # body z axis in world xy

@@ -28,7 +28,7 @@ __all__ = ["prepare_scenes", "load_dataset", "dataset_key", "default_motion_fn",
 log = logging.getLogger(__name__)
 
 #: bump when a generator, loader or the rendered split's front end changes what it writes (invalidates caches)
-GENERATOR_VERSION = 9
+GENERATOR_VERSION = 10
 
 _IGNORED_KEYS = ("cache_dir", "scene_dir", "eval_joints", "metrics")
 
