@@ -99,6 +99,14 @@ def test_foot_sliding_small(seqs):
     assert lab < 0.05 and det < 0.2
 
 
+def _world_joints_and_frames(body, s):
+    """World joints ``(T, 24, 3)`` and joint frames ``(T, 24, 3, 3)`` of sequence ``s``."""
+    with torch.no_grad():
+        out = body(torch.as_tensor(s.body_pose), global_orient=torch.as_tensor(s.root_orient),
+                   betas=torch.as_tensor(s.betas), transl=torch.as_tensor(s.trans))
+    return out.joints.numpy(), out.global_rots.numpy()
+
+
 def test_planted_feet_keep_their_yaw_through_turns(seqs):
     """Turns show in the body pose: a stance foot does not spin on the ground while the pelvis turns over it
     (so heading change is observable from the body pose alone, as the trajectory predictor needs). The foot's
@@ -106,9 +114,7 @@ def test_planted_feet_keep_their_yaw_through_turns(seqs):
     body = SkeletonBodyModel()
     foot_rate, heading_rate = [], []
     for s in seqs:
-        out = body(torch.as_tensor(s.body_pose), global_orient=torch.as_tensor(s.root_orient),
-                   transl=torch.as_tensor(s.trans))
-        j, G = out.joints.numpy(), out.global_rots.numpy()
+        j, G = _world_joints_and_frames(body, s)
         c = s.meta["contact"]
         for ankle, k in ((7, 0), (8, 1)):
             v = G[:, ankle, :2, 0]
@@ -122,7 +128,6 @@ def test_planted_feet_keep_their_yaw_through_turns(seqs):
     assert foot < 5.0 and head > 3 * foot
 
 
-
 def test_walkers_stride_from_the_knee_and_the_foot_not_the_hip_alone():
     """Walking forwards at 0.9-1.6 m/s the thigh swings 26-40 degrees per metre of stride, about as captured
     walkers' do (the Bandai-Namco walks, measured the same way: 34, docs/RESULTS.md; without the roll-over
@@ -131,10 +136,8 @@ def test_walkers_stride_from_the_knee_and_the_foot_not_the_hip_alone():
     body = SkeletonBodyModel()
     per_metre, heel_rise = [], []
     for s in generate_motion(48, 300, seed=5):
-        out = body(torch.as_tensor(s.body_pose), global_orient=torch.as_tensor(s.root_orient),
-                   transl=torch.as_tensor(s.trans))
-        j = out.joints.numpy()
-        fwd = out.global_rots.numpy()[:, 0, :2, 2]
+        j, G = _world_joints_and_frames(body, s)
+        fwd = G[:, 0, :2, 2]
         fwd /= np.linalg.norm(fwd, axis=1, keepdims=True)
         for kind, a, b in s.meta["activities"]:
             a, b = a + 20, b - 20

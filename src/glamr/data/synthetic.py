@@ -17,7 +17,8 @@ into the turn.
 Foot contact: the root is moved so that the feet in stance stay where they were put down (the root
 displacement is the weighted mean of the stance toes' displacement in the body's own motion: a flat foot's
 toe moves with its ankle, a rolling foot turns about it), and vertically so that the lowest foot point
-touches the ground; flight phases (running, jumps) are ballistic. Body proportions vary per sequence through the body model's shape vector.
+touches the ground; flight phases (running, jumps) are ballistic. Body proportions vary per sequence through
+the body model's shape vector.
 
 World frame: z up, metres, 30 fps. A person standing with heading ``phi`` has
 ``root_orient = rot_z(phi) @ rot_x(+90 deg)`` (SMPL's y-up body frame stood up in the z-up world).
