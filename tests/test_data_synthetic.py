@@ -165,6 +165,7 @@ def test_walkers_stride_from_the_knee_and_the_foot_not_the_hip_alone():
     assert 26.0 < np.median(per_metre) < 40.0
     assert np.median(heel_rise) > 0.03
 
+
 def test_regenerate_turning_adds_the_turn_to_the_plan():
     from glamr.data.synthetic import regenerate_turning
     from glamr.geometry import aa_to_matrix, heading_angle
