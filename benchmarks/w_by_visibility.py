@@ -1,5 +1,6 @@
 """Where a method's W-MPJPE100 comes from: frames where the person is occluded, seen alone, or seen together
-with someone else; and how well the people seen together move relative to each other within a chunk.
+with someone else; how well the people seen together move relative to each other within a chunk; and how far
+each body's facing is off its own path at the chunks' starts.
 
     python benchmarks/w_by_visibility.py [RESULTS_DIR]
 
@@ -15,7 +16,11 @@ config that ``optimize.py`` saved beside the results (``config.shard*.yaml``). F
   chunks; in each, the change of the pair's ground-plane offset (person a's pelvis minus person b's) since the
   chunk's first frame, compared with the truth's after the best yaw rotation; mean distance per frame,
   averaged over chunks. It reads what the shared view measures (people's motion relative to each other),
-  free of the world's yaw.
+  free of the world's yaw;
+- the chunk heading error (deg): for every person, every 100-frame chunk of its track in which the true pelvis
+  moves more than 1 m, the angle between the chunk's ground-plane displacement and the body's facing (from the
+  hips) at the chunk's first two frames, the method's minus the truth's; median over chunks. W-MPJPE100 aligns
+  each chunk on its first two frames, so this angle turns the whole chunk's path.
 """
 from __future__ import annotations
 
@@ -84,6 +89,35 @@ def chunk_relative_errors(scene, joints: np.ndarray) -> list[float]:
     return errs
 
 
+def _facing(j: np.ndarray) -> np.ndarray:
+    """Ground-plane facing angle (rad) of world joints ``(T, 24, 3)``: forward = (left hip - right hip) x up."""
+    left = j[:, 1, :2] - j[:, 2, :2]
+    return np.arctan2(-left[:, 0], left[:, 1])
+
+
+def chunk_heading_errors(scene, joints: np.ndarray, min_travel: float = 1.0) -> list[float]:
+    """Per 100-frame chunk of every track where the true pelvis travels more than ``min_travel`` m, the error
+    (deg) of the angle between the chunk's displacement and the facing at its first two frames (module
+    docstring). ``joints (P, F, 24, 3)``: the result's."""
+    errs = []
+    for i, p in enumerate(scene.persons):
+        if p.gt_joints is None:
+            continue
+        f = np.asarray(p.frames)
+        gt, q = np.asarray(p.gt_joints), joints[i, f]
+        for s in range(0, len(f) - 1, CHUNK):
+            e = min(s + CHUNK, len(f))
+            if e - s < 2 or not np.isfinite(q[s:e]).all():
+                continue
+            dg, dq = gt[e - 1, 0, :2] - gt[s, 0, :2], q[e - 1, 0, :2] - q[s, 0, :2]
+            if np.linalg.norm(dg) <= min_travel:
+                continue
+            a = np.arctan2(dg[1], dg[0]) - np.angle(np.exp(1j * _facing(gt[s:s + 2])).mean())
+            b = np.arctan2(dq[1], dq[0]) - np.angle(np.exp(1j * _facing(q[s:s + 2])).mean())
+            errs.append(float(np.degrees(abs(np.angle(np.exp(1j * (a - b)))))))
+    return errs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("results_dir", nargs="?", default="outputs/demo/results")
@@ -97,10 +131,11 @@ def main() -> None:
     cfg = OmegaConf.load(saved[0])
     scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
     print(f"{'method':18s} " + " ".join(f"{c + ' W-MPJPE100':>22s}" for c in CLASSES)
-          + f" {'all':>8s} {'chunk relative motion':>22s}")
+          + f" {'all':>8s} {'chunk relative motion':>22s} {'chunk heading':>20s}")
     for m in methods:
         per = {c: [] for c in CLASSES}
         rel: list[float] = []
+        head: list[float] = []
         for sc in scenes:
             path = Path(a.results_dir) / m / f"{sc.name}.npz"
             if not path.is_file():
@@ -115,6 +150,7 @@ def main() -> None:
                 for k, c in enumerate(CLASSES):
                     per[c].append(e[cls == k])
             rel += chunk_relative_errors(sc, r.joints)
+            head += chunk_heading_errors(sc, r.joints)
         cells = []
         for c in CLASSES:
             x = np.concatenate(per[c]) if per[c] else np.zeros(0)
@@ -122,7 +158,8 @@ def main() -> None:
         scored = [x for v in per.values() for x in v]
         every = f"{np.concatenate(scored).mean():5.0f} mm" if scored else f"{'-':>8s}"
         relc = f"{np.mean(rel):.3f} m ({len(rel)} chunks)" if rel else "-"
-        print(f"{m:18s} " + " ".join(cells) + f" {every} {relc:>22s}", flush=True)
+        headc = f"{np.median(head):.1f} deg ({len(head)} chunks)" if head else "-"
+        print(f"{m:18s} " + " ".join(cells) + f" {every} {relc:>22s} {headc:>20s}", flush=True)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from w_by_visibility import chunk_relative_errors, frame_classes  # noqa: E402
+from w_by_visibility import chunk_heading_errors, chunk_relative_errors, frame_classes  # noqa: E402
 
 
 def _scene():
@@ -60,3 +60,32 @@ def test_left_out_people_and_one_frame_tails_are_not_scored():
     sc.persons[0].vis[:] = True
     sc.persons[0].vis[140:] = False  # co-visible frames 40..139 and nothing else: one full chunk
     assert len(chunk_relative_errors(sc, _joints(sc))) == 1
+
+
+def _hips(scene):
+    """Hips across each walker's path (left hip 1, right hip 2): a body facing the way it walks."""
+    for p in scene.persons:
+        d = p.gt_joints[-1, 0, :2] - p.gt_joints[0, 0, :2]
+        fwd = d / np.linalg.norm(d)
+        left = np.array([-fwd[1], fwd[0]])  # forward = left x up
+        p.gt_joints[:, 1, :2] += 0.1 * left
+        p.gt_joints[:, 2, :2] -= 0.1 * left
+    return scene
+
+
+def test_chunk_heading_error_is_zero_for_the_truth_whatever_the_yaw_and_reads_a_turned_path():
+    sc = _hips(_scene())
+    J = _joints(sc)
+    errs = chunk_heading_errors(sc, J)
+    assert len(errs) == 5 and max(errs) < 1e-6  # a: chunks of 4.0, 4.0 and 1.6 m; b: 3.0 and 3.0 m
+    c, s = np.cos(0.7), np.sin(0.7)
+    Jr = J.copy()
+    Jr[..., 0], Jr[..., 1] = c * J[..., 0] - s * J[..., 1] + 5.0, s * J[..., 0] + c * J[..., 1] - 3.0
+    assert max(chunk_heading_errors(sc, Jr)) < 1e-6  # the world's yaw and position are not scored
+    side = J.copy()  # person a's body turned 20 degrees off its path (the path itself unchanged)
+    for k in (1, 2):
+        rel = J[0, :, k, :2] - J[0, :, 0, :2]
+        c, s = np.cos(np.radians(20)), np.sin(np.radians(20))
+        side[0, :, k, :2] = J[0, :, 0, :2] + np.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]], -1)
+    errs = chunk_heading_errors(sc, side)
+    assert sorted(round(e, 6) for e in errs) == [0.0, 0.0, 20.0, 20.0, 20.0]
