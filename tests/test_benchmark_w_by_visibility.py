@@ -1,4 +1,5 @@
-"""benchmarks/w_by_visibility.py: frame classes and the chunk relative-motion error on a hand-made scene."""
+"""benchmarks/w_by_visibility.py: frame classes, the chunk relative-motion error and the chunk heading error on a
+hand-made scene."""
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -86,6 +87,7 @@ def test_chunk_heading_error_is_zero_for_the_truth_whatever_the_yaw_and_reads_a_
     for k in (1, 2):
         rel = J[0, :, k, :2] - J[0, :, 0, :2]
         c, s = np.cos(np.radians(20)), np.sin(np.radians(20))
-        side[0, :, k, :2] = J[0, :, 0, :2] + np.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]], -1)
+        turned = np.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]], -1)
+        side[0, :, k, :2] = J[0, :, 0, :2] + turned
     errs = chunk_heading_errors(sc, side)
     assert sorted(round(e, 6) for e in errs) == [0.0, 0.0, 20.0, 20.0, 20.0]
