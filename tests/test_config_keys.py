@@ -461,14 +461,22 @@ def test_estimator_name_labels_the_simulated_estimates(cfg_factory):
 
 
 def test_trajectory_odometry_key_adds_the_feet_odometry(cfg_factory):
-    """model.net.odometry (off by default: the paper's network): three more input features, dx, dy the
-    odometry's scaled by the network and dphi the odometry's."""
+    """model.net.odometry (none by default: the paper's network): turn reads the body as none does and takes
+    dphi from the feet; full adds three input features and scales the odometry's dx, dy; anything else is
+    refused with the key's name."""
     from glamr.geometry import matrix_to_aa, rot_z
+    from glamr.utils.errors import UserError
 
     _, base = _tiny_model(cfg_factory, "traj_pred")
-    _, m = _tiny_model(cfg_factory, "traj_pred", ["model.net.odometry=true"])
-    assert not base.net.odometry and m.net.odometry
+    _, m = _tiny_model(cfg_factory, "traj_pred", ["model.net.odometry=full"])
+    _, turn = _tiny_model(cfg_factory, "traj_pred", ["model.net.odometry=turn"])
+    assert not base.net.odometry and m.net.odometry and turn.net.odometry
+    assert (base.net.odometry_mode, turn.net.odometry_mode, m.net.odometry_mode) == ("none", "turn", "full")
     assert m.net.ctx_mlp.net[0].in_features == base.net.ctx_mlp.net[0].in_features + 3
+    assert turn.net.ctx_mlp.net[0].in_features == base.net.ctx_mlp.net[0].in_features
+    with pytest.raises(hydra.errors.InstantiationException) as e:
+        _tiny_model(cfg_factory, "traj_pred", ["model.net.odometry=steps"])
+    assert isinstance(e.value.__cause__, UserError) and "model.net.odometry='steps'" in str(e.value.__cause__)
     B, T = 2, 12
     pose = torch.randn(B, T, 23, 3) * 0.3
     R = rot_z(torch.zeros(B, T)) @ torch.tensor([[-1.0, 0, 0], [0, 0, 1], [0, 1, 0]])
@@ -477,5 +485,6 @@ def test_trajectory_odometry_key_adds_the_feet_odometry(cfg_factory):
     m.train()
     cond, target, _, _ = m.batch_cond(batch)
     assert cond["foot_rots"].shape == (B, T, 2, 3, 3) and "foot_rots" not in base.batch_cond(batch)[0]
+    assert turn.batch_cond(batch)[0]["foot_rots"].shape == (B, T, 2, 3, 3)
     m.net(cond, target).loss.backward()
     assert m.net.ctx_mlp.net[0].weight.grad is not None

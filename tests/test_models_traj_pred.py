@@ -301,6 +301,30 @@ def test_odometry_network_starts_at_the_odometry_and_needs_the_feet():
     assert torch.allclose(out["psi"][0, 1:, DPHI], dphi[0, 1:], atol=1e-5)
 
 
+def test_turn_odometry_takes_only_the_heading_change_from_the_feet():
+    """odometry="turn": dphi is the feet's, dx, dy and the rest the decoder's (feet that stay put still get the
+    network's steps); the input features are those of the paper's network."""
+    from glamr.models.baselines import contact_odometry, foot_rotations
+    from glamr.models.traj_pred import DPHI, TrajPredNet, make_cond
+
+    torch.manual_seed(0)
+    net = TrajPredNet(**TINY, odometry="turn").eval()
+    with torch.no_grad():
+        net.dec_mlp.net[-1].weight.normal_(0.0, 1.0)
+        net.dec_mlp.net[-1].bias.normal_(0.0, 1.0)
+    body = TrajPredModule(body={"name": "skeleton"}, net=TINY).body
+    pose = torch.randn(2, 30, 23, 3) * 0.3
+    joints, rots = body(pose).joints, foot_rotations(pose)
+    psi = net.denormalize(net.sample(make_cond(joints, foot_rots=rots), mean=True))
+    assert torch.allclose(psi[..., DPHI], contact_odometry(joints, rots)[1], atol=1e-6)
+    still = torch.zeros(1, 30, 23, 3)
+    ps = net.denormalize(net.sample(make_cond(body(still).joints, foot_rots=foot_rotations(still)), mean=True))
+    assert float(ps[..., DPHI].abs().max()) < 1e-6 and float(ps[..., :2].abs().max()) > 1e-3
+    assert net.ctx_mlp.net[0].in_features == TrajPredNet(**TINY).ctx_mlp.net[0].in_features
+    with pytest.raises(ValueError, match="foot_rots"):
+        net.sample(make_cond(joints), mean=True)
+
+
 def test_odometry_row_in_the_test_step(model):
     """The feet's odometry is scored next to the other baselines (a standing body: no path, no turn)."""
     from glamr.geometry import matrix_to_aa

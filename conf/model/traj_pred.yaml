@@ -15,9 +15,9 @@ net:
   joint_scale: 0.2
   input_velocity: true
   velocity_scale: 0.05
-  # the feet's odometry (step and heading change of the standing foot): input features, the base whose dx, dy
-  # the network scales, and the heading change itself
-  odometry: false
+  # the feet's odometry (step and heading change of the standing foot): none | turn (the heading change is the
+  # odometry's) | full (besides, input features and the base whose dx, dy the network scales)
+  odometry: none
   psi_offset: [0.0, 0.0, 0.9, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
   psi_scale: [0.03, 0.03, 0.1, 0.03, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05]
 optimizer:

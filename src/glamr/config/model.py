@@ -79,9 +79,10 @@ class TrajPredNetConfig:
     joint_scale: float = 0.2
     input_velocity: bool = True
     velocity_scale: float = 0.05
-    # the feet's odometry (the step and heading change the standing foot implies) as input features, the base
-    # whose dx, dy the network scales, and the heading change itself (glamr.models.baselines.contact_odometry)
-    odometry: bool = False
+    # the feet's odometry (the step and heading change the standing foot implies,
+    # glamr.models.baselines.contact_odometry): none (the paper's network) | turn (the heading change is the
+    # odometry's) | full (besides, input features and the base whose dx, dy the network scales)
+    odometry: str = "none"
 
 
 @dataclass

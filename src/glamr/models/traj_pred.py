@@ -32,14 +32,15 @@ from ..geometry import (
     heading_rotation,
     wrap_angle,
 )
+from ..utils.errors import UserError
 from .baselines import contact_odometry, foot_rotations, odometry_trajectory, standing_still, walk_straight
 from .components import MLP, BiLSTM, masked_mean
 from .cvae import CVAE, DiagGaussian, GaussianHead
 from .module import CVAEModule
 from .metrics import TURN_THRESHOLD_DEG, WeightedMean, path_stats, root_errors
 
-__all__ = ["TrajPredNet", "TrajPredModule", "predict_trajectory", "evaluate_sequences", "canonicalize",
-           "psi_to_global", "jitter_pose", "randomize_arms", "ARM_JOINTS", "TORSO_JOINTS"]
+__all__ = ["TrajPredNet", "ODOMETRY_MODES", "TrajPredModule", "predict_trajectory", "evaluate_sequences",
+           "canonicalize", "psi_to_global", "jitter_pose", "randomize_arms", "ARM_JOINTS", "TORSO_JOINTS"]
 
 NUM_JOINTS = 24
 # Representation constants of psi at 30 fps: offset and scale that bring every channel to ~unit range.
@@ -47,7 +48,9 @@ NUM_JOINTS = 24
 PSI_OFFSET = (0.0, 0.0, 0.9, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 PSI_SCALE = (0.03, 0.03, 0.1, 0.03, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
 DPHI = 3
-#: with odometry, dx and dy are the odometry's times exp(g), |g| <= this (a gain of 1/7.4 .. 7.4)
+#: the values of ``TrajPredNet(odometry=)``
+ODOMETRY_MODES = ("none", "turn", "full")
+#: with odometry "full", dx and dy are the odometry's times exp(g), |g| <= this (a gain of 1/7.4 .. 7.4)
 ODO_LOG_GAIN = 2.0
 
 
@@ -73,28 +76,36 @@ class TrajPredNet(CVAE):
     Per-frame input features: the joints' offsets from the rest pose divided by ``joint_scale`` and, with
     ``input_velocity``, their velocities (central differences, in units of ``velocity_scale`` per frame).
 
-    ``odometry``: ``cond`` also holds ``foot_rots (B, T, 2, 3, 3)`` (:func:`~glamr.models.baselines.foot_rotations`);
-    the feet's odometry (:func:`~glamr.models.baselines.contact_odometry`: the step and the heading change the
-    standing foot implies) is three more input features per frame; the decoder's dx, dy outputs are log-gains
-    on the odometry's dx, dy (``odometry * exp(g)``, ``|g| <= ODO_LOG_GAIN``: an untrained network walks where
-    the feet say, and a body whose feet stay put stays put) and the heading change is the odometry's
-    (docs/RESULTS.md, issue 24, compares the alternatives).
+    ``odometry`` (``ODOMETRY_MODES``; the feet's odometry, :func:`~glamr.models.baselines.contact_odometry`: the
+    step and the heading change the standing foot implies; ``cond`` then also holds ``foot_rots (B, T, 2, 3, 3)``,
+    :func:`~glamr.models.baselines.foot_rotations`): ``"none"`` the paper's network; ``"turn"`` the heading
+    change is the odometry's, everything else the network's (which reads the body as with ``"none"``);
+    ``"full"`` besides, the odometry is three more input features per frame and the decoder's dx, dy outputs
+    are log-gains on the odometry's dx, dy (``odometry * exp(g)``, ``|g| <= ODO_LOG_GAIN``: an untrained
+    network walks where the feet say, and a body whose feet stay put stays put). ``True`` / ``False`` (older
+    checkpoints) mean ``"full"`` / ``"none"``. docs/RESULTS.md, issue 24, compares them.
     """
 
     def __init__(self, lstm_hidden: int = 256, lstm_layers: int = 2, mlp_hidden: Sequence[int] = (512, 256),
                  latent_dim: int = 128, kl_weight: float = 1e-3,
                  psi_offset: Sequence[float] = PSI_OFFSET, psi_scale: Sequence[float] = PSI_SCALE,
                  joint_scale: float = 0.2, input_velocity: bool = True, velocity_scale: float = 0.05,
-                 odometry: bool = False) -> None:
+                 odometry: str | bool = "none") -> None:
         super().__init__(latent_dim, kl_weight)
         self.joint_scale, self.velocity_scale = float(joint_scale), float(velocity_scale)
-        self.input_velocity, self.odometry = bool(input_velocity), bool(odometry)
+        self.input_velocity = bool(input_velocity)
+        mode = ("full" if odometry else "none") if isinstance(odometry, bool) else str(odometry)
+        if mode not in ODOMETRY_MODES:
+            raise UserError(f"model.net.odometry={odometry!r}: give one of {' | '.join(ODOMETRY_MODES)}")
+        self.odometry_mode = mode
+        self.odometry = mode != "none"  # whether cond must carry the feet (foot_rots)
+        self.odometry_features = mode == "full"
         self.register_buffer("psi_offset", torch.tensor(list(psi_offset), dtype=torch.float32), persistent=False)
         self.register_buffer("psi_scale", torch.tensor(list(psi_scale), dtype=torch.float32), persistent=False)
         feat = int(mlp_hidden[-1])
         # context: local joints -> token MLP -> BiLSTM
-        self.ctx_mlp = MLP(NUM_JOINTS * 3 * (2 if self.input_velocity else 1) + (3 if self.odometry else 0),
-                           mlp_hidden)
+        in_dim = NUM_JOINTS * 3 * (2 if self.input_velocity else 1) + (3 if self.odometry_features else 0)
+        self.ctx_mlp = MLP(in_dim, mlp_hidden)
         self.ctx_lstm = BiLSTM(feat, lstm_hidden, lstm_layers)
         ctx = self.ctx_lstm.out_dim
         # prior p(v | motion): BiLSTM -> token MLP -> mean pool -> Gaussian
@@ -138,8 +149,8 @@ class TrajPredNet(CVAE):
         """The feet's odometry as normalised psi channels dx, dy, dphi ``(B, T, 3)`` (cached in ``cond``)."""
         if "odo" not in cond:
             if cond.get("foot_rots") is None:
-                raise ValueError("TrajPredNet(odometry=True) needs cond['foot_rots'] (B, T, 2, 3, 3): "
-                                 "make_cond(..., foot_rots=foot_rotations(body_pose))")
+                raise ValueError(f"TrajPredNet(odometry={self.odometry_mode!r}) needs cond['foot_rots'] "
+                                 "(B, T, 2, 3, 3): make_cond(..., foot_rots=foot_rotations(body_pose))")
             dxy, dphi = contact_odometry(cond["joints"], cond["foot_rots"], pad=cond.get("pad"))
             odo = torch.cat([dxy, dphi[..., None]], dim=-1)
             cond["odo"] = odo / self.psi_scale[[0, 1, DPHI]]
@@ -148,7 +159,7 @@ class TrajPredNet(CVAE):
     def context(self, cond: dict[str, torch.Tensor]) -> torch.Tensor:
         if "ctx" not in cond:
             x = self.features(cond["joints"], cond.get("rest"))
-            if self.odometry:
+            if self.odometry_features:
                 x = torch.cat([x, self.odometry_base(cond)], dim=-1)
             cond["ctx"] = self.ctx_lstm(self.ctx_mlp(x), cond.get("pad"))
         return cond["ctx"]
@@ -168,8 +179,10 @@ class TrajPredNet(CVAE):
         out = self.dec_mlp(self.dec_lstm(x, cond.get("pad")))
         if self.odometry:
             odo = self.odometry_base(cond)
-            gain = torch.exp(out[..., :2].clamp(-ODO_LOG_GAIN, ODO_LOG_GAIN))
-            out = torch.cat([odo[..., :2] * gain, out[..., 2:DPHI], odo[..., 2:], out[..., DPHI + 1:]], dim=-1)
+            steps = out[..., :2]
+            if self.odometry_features:
+                steps = odo[..., :2] * torch.exp(steps.clamp(-ODO_LOG_GAIN, ODO_LOG_GAIN))
+            out = torch.cat([steps, out[..., 2:DPHI], odo[..., 2:], out[..., DPHI + 1:]], dim=-1)
         return out
 
     def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor, cond: dict[str, torch.Tensor]
@@ -190,7 +203,7 @@ class TrajPredNet(CVAE):
 def make_cond(joints_local: torch.Tensor, rest: torch.Tensor | None = None, pad: torch.Tensor | None = None,
               foot_rots: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Condition from local joints ``(B, T, 24, 3)``, rest joints ``(B, 24, 3)``, ``pad (B, T)`` and the
-    ankles' frames ``foot_rots (B, T, 2, 3, 3)`` (what ``TrajPredNet(odometry=True)`` reads)."""
+    ankles' frames ``foot_rots (B, T, 2, 3, 3)`` (what a ``TrajPredNet`` with odometry reads)."""
     if pad is None:
         pad = torch.ones(joints_local.shape[:2], dtype=torch.bool, device=joints_local.device)
     cond = {"joints": joints_local, "pad": pad.bool()}
