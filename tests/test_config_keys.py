@@ -58,6 +58,7 @@ def _differs(a, b) -> bool:
 @pytest.mark.parametrize("override,together", [
     ("optim.psi_weights=[30.0,100.0,10000.0,50.0,10000.0]", True),
     ("optim.psi_step_scale=[0.5,0.5,1.0,0.2,1.0]", True),
+    ("optim.reg_still_gain=1e6", True),
     ("optim.place_step_scale=0.1", True),
     ("optim.robust_sigma=5.0", True),
     ("optim.traj_rot_weight=10.0", True),
@@ -87,6 +88,14 @@ def test_an_optim_or_method_key_changes_the_result(baseline, tiny_ckpts, overrid
     tmp, base = baseline
     res, _ = _run(_config(tmp, tiny_ckpts, [override]), together)
     assert _differs(res, base[together]), f"{override} changed nothing"
+
+
+def test_the_still_step_sets_what_counts_as_standing(baseline, tiny_ckpts):
+    tmp, _ = baseline
+    on = ["optim.reg_still_gain=1e6"]
+    narrow, _ = _run(_config(tmp, tiny_ckpts, on + ["optim.reg_still_step=0.001"]))
+    wide, _ = _run(_config(tmp, tiny_ckpts, on + ["optim.reg_still_step=0.05"]))
+    assert _differs(narrow, wide)
 
 
 def test_the_observed_root_sigma_smooths_the_read_out(baseline, tiny_ckpts):

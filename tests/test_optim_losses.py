@@ -65,6 +65,24 @@ def test_trajectory_regularizer_weights_and_circle():
     assert float(trajectory_regularizer(psi, psi_hat, exists)) == pytest.approx(51.5)
 
 
+def test_trajectory_regularizer_holds_a_standing_person_harder_than_a_walker():
+    """reg_still: the step weights grow by 1 + gain * exp(-|predicted step| / still_step); other channels and
+    gain 0 keep the paper's weights."""
+    psi_hat = torch.zeros(1, 2, 10, dtype=torch.float64)
+    psi_hat[0, 1, 0] = 0.05  # frame 1: the predictor walks 5 cm per frame; frame 0: it stands
+    exists = torch.ones(1, 2, dtype=torch.bool)
+    psi = psi_hat.clone()
+    psi[0, :, 1] += 0.1  # the same sideways deviation on both frames: dy weight 10 -> 0.1 per frame
+    paper = float(trajectory_regularizer(psi, psi_hat, exists))
+    assert paper == pytest.approx(0.1)
+    still = float(trajectory_regularizer(psi, psi_hat, exists, still_gain=100.0, still_step=0.01))
+    assert still == pytest.approx(0.5 * (0.1 * 101.0 + 0.1 * (1.0 + 100.0 * math.exp(-5.0))))
+    assert float(trajectory_regularizer(psi, psi_hat, exists, still_gain=0.0)) == paper
+    z = psi_hat.clone()
+    z[0, :, 2] += 0.1  # height is not a step: unchanged
+    assert float(trajectory_regularizer(z, psi_hat, exists, still_gain=100.0)) == pytest.approx(100.0)
+
+
 def test_camera_smoothness_is_first_order():
     pos = torch.stack([torch.tensor([t * 0.1, 0.0, 0.0]) for t in range(5)]).double()
     T = G.make_transform(torch.eye(3, dtype=torch.float64).expand(5, 3, 3), pos)

@@ -138,7 +138,8 @@ TERMS: dict[str, Callable[[FitState], torch.Tensor | None]] = {
     "traj": lambda s: camera_frame_loss(s.joints[:, :, 0], s.R, s.T_w2c, s.inputs.est_c_pelvis, s.inputs.est_c_R,
                                         s.inputs.vis, rot_weight=s.optim.traj_rot_weight,
                                         depth_weight=s.optim.traj_depth_weight),
-    "reg": lambda s: trajectory_regularizer(s.psi, s.inputs.psi_hat, s.inputs.exists, tuple(s.optim.psi_weights)),
+    "reg": lambda s: trajectory_regularizer(s.psi, s.inputs.psi_hat, s.inputs.exists, tuple(s.optim.psi_weights),
+                                            float(s.optim.reg_still_gain), float(s.optim.reg_still_step)),
     "cam": lambda s: camera_smoothness(s.T_c2w()),
     "vo": lambda s: (camera_motion_loss(s.T_c2w(), s.inputs.cam_rel, s.inputs.cam_rel_w)
                      if s.inputs.has_camera_motion else None),

@@ -93,13 +93,24 @@ def camera_frame_loss(
 
 
 def trajectory_regularizer(
-    psi: torch.Tensor, psi_hat: torch.Tensor, exists: torch.Tensor, weights: tuple[float, ...] = PSI_WEIGHTS_PAPER
+    psi: torch.Tensor, psi_hat: torch.Tensor, exists: torch.Tensor, weights: tuple[float, ...] = PSI_WEIGHTS_PAPER,
+    still_gain: float = 0.0, still_step: float = 0.01,
 ) -> torch.Tensor:
-    """Lreg: ``sum_k w_k (psi - psi_hat)_k^2`` per frame, mean over existing frames. ``psi`` ``(P, F, 10)``."""
+    """Lreg: ``sum_k w_k (psi - psi_hat)_k^2`` per frame, mean over existing frames. ``psi`` ``(P, F, 10)``.
+
+    ``still_gain > 0``: a frame's step weights (dx, dy) are multiplied by ``1 + still_gain * exp(-|step_hat| /
+    still_step)`` (``|step_hat|`` the predicted step's length, m per frame): the predictor's steps are surest
+    where it sees the body stand, so a person it reads as standing keeps still unless the data insist, and the
+    disagreement of people seen together moves the walkers and the camera instead. 0: the paper's Lreg.
+    """
     w = psi.new_tensor([weights[0], weights[1], weights[2], weights[3]] + [weights[4]] * 6)
     d = psi - psi_hat
     d = torch.cat([d[..., :3], torch.atan2(torch.sin(d[..., 3:4]), torch.cos(d[..., 3:4])), d[..., 4:]], dim=-1)
-    return masked_mean((d.square() * w).sum(-1), exists)
+    e = d.square() * w
+    if still_gain > 0:
+        gain = 1.0 + still_gain * torch.exp(-psi_hat[..., :2].norm(dim=-1) / still_step)
+        e = torch.cat([e[..., :2] * gain[..., None], e[..., 2:]], dim=-1)
+    return masked_mean(e.sum(-1), exists)
 
 
 def camera_smoothness(T_c2w: torch.Tensor) -> torch.Tensor:
