@@ -90,20 +90,15 @@ def test_an_optim_or_method_key_changes_the_result(baseline, tiny_ckpts, overrid
     assert _differs(res, base[together]), f"{override} changed nothing"
 
 
-def test_the_still_step_sets_what_counts_as_standing(baseline, tiny_ckpts):
+@pytest.mark.parametrize("enable,key,a,b", [
+    ("optim.observed_root_fade=15.0", "optim.observed_root_sigma", "0.0", "3.0"),  # smooths the read-out
+    ("optim.reg_still_gain=1e6", "optim.reg_still_step", "0.001", "0.05"),  # what counts as standing
+])
+def test_a_key_that_acts_once_another_is_set_changes_the_result(baseline, tiny_ckpts, enable, key, a, b):
     tmp, _ = baseline
-    on = ["optim.reg_still_gain=1e6"]
-    narrow, _ = _run(_config(tmp, tiny_ckpts, on + ["optim.reg_still_step=0.001"]))
-    wide, _ = _run(_config(tmp, tiny_ckpts, on + ["optim.reg_still_step=0.05"]))
-    assert _differs(narrow, wide)
-
-
-def test_the_observed_root_sigma_smooths_the_read_out(baseline, tiny_ckpts):
-    tmp, _ = baseline
-    fade = ["optim.observed_root_fade=15.0"]
-    raw, _ = _run(_config(tmp, tiny_ckpts, fade + ["optim.observed_root_sigma=0.0"]))
-    smooth, _ = _run(_config(tmp, tiny_ckpts, fade + ["optim.observed_root_sigma=3.0"]))
-    assert _differs(raw, smooth)
+    one, _ = _run(_config(tmp, tiny_ckpts, [enable, f"{key}={a}"]))
+    two, _ = _run(_config(tmp, tiny_ckpts, [enable, f"{key}={b}"]))
+    assert _differs(one, two), f"{key}={a} and ={b} gave the same result with {enable}"
 
 
 @pytest.mark.parametrize("start", ["eq1", "consensus"])
