@@ -67,8 +67,7 @@ class OptimConfig:
     psi_weights: List[float] = field(default_factory=lambda: [3.0, 10.0, 10000.0, 5.0, 10000.0])
     # L_reg's step weights (dx, dy) on a frame times 1 + reg_still_gain * exp(-|predicted step| / reg_still_step),
     # the step in m per frame: a person the predictor reads as standing keeps still unless the data insist
-    # (0: the paper's L_reg; 1e6 helps where the estimated poses are clean and hurts behind the video front end,
-    # whose poses the predictor reads as slower than they walk: docs/RESULTS.md, issue 25, tenth session)
+    # (0: the paper's L_reg)
     reg_still_gain: float = 0.0
     reg_still_step: float = 0.01
     # Adam step scale of the trajectory offsets (dx, dy, z, dphi, eta), relative to the stage lr: dx, dy, dphi
