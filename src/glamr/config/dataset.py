@@ -27,6 +27,9 @@ class EstimatorConfig:
     lateral_noise_std: float = 0.01  # per-frame noise (m) of the camera-frame root position, x and y
     root_noise_deg: float = 4.0  # per-frame root-orientation noise (per-axis std, degrees)
     pose_noise_deg: float = 5.0  # per-frame, per-joint body-pose noise (per-axis std, degrees)
+    # fraction of the hip, knee and ankle swing lost facing along the optical axis (the swing is in depth):
+    # swing x (1 - value * cos^2(facing, optical axis)); 0: off
+    leg_swing_depth_damp: float = 0.0
     betas_noise_std: float = 0.3  # shape noise, once per track
     kp_noise_px: float = 3.0  # 2D keypoint noise (pixels)
     kp_conf_min: float = 0.5  # confidences uniform in [kp_conf_min, 1]

@@ -42,6 +42,9 @@ def _as_config(cfg: Any) -> DictConfig:
 def dataset_key(cfg_dataset: Any, body_cfg: Any = None, data_cfg: Any = None) -> str:
     """Hash (12 hex digits) of everything that changes the generated records."""
     d = {k: v for k, v in _plain(cfg_dataset).items() if k not in _IGNORED_KEYS}
+    est = d.get("estimator")
+    if isinstance(est, dict) and not est.get("leg_swing_depth_damp", 0.0):  # off: the records of before the key
+        d["estimator"] = {k: v for k, v in est.items() if k != "leg_swing_depth_damp"}
     blob = json.dumps({"dataset": d, "body": _plain(body_cfg), "data": _plain(data_cfg),
                        "format": FORMAT_VERSION, "generator": GENERATOR_VERSION}, sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]

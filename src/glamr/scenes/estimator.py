@@ -9,6 +9,10 @@ On the frames where a person is visible it produces, from the GT camera-frame SM
   changes, the distance does; plus per-frame ``lateral_noise_std`` (m) in camera x and y;
 - root orientation ``R~ = exp(n) R~_gt`` with ``n ~ N(0, root_noise_deg^2)`` per axis; body pose likewise
   per joint with ``pose_noise_deg``; betas + ``N(0, betas_noise_std^2)`` once per track;
+- the leg swing lost in depth (``leg_swing_depth_damp``, :func:`damp_depth_swing`): the hip, knee and ankle
+  rotations' swing about their 1-second running mean scaled by ``1 - leg_swing_depth_damp * cos^2(a)``, ``a``
+  the angle between the body's facing direction and the optical axis in the ground plane (a person walking
+  towards or away from the camera swings the legs in depth, which a monocular fit hardly recovers);
 - ``est_trans`` such that the estimated pelvis is ``est_trans + rest_pelvis(est_betas)``;
 - 2D keypoints: projected GT joints + ``N(0, kp_noise_px^2)``, confidences uniform in ``[kp_conf_min, 1]``,
   each joint dropped (confidence 0) with ``kp_drop_prob``, joints off the image or behind the camera 0.
@@ -26,11 +30,43 @@ from scipy.signal import lfilter
 
 from ..geometry import project
 
-__all__ = ["simulate_estimates", "ou_noise", "perturb_rotations"]
+__all__ = ["simulate_estimates", "ou_noise", "perturb_rotations", "damp_depth_swing", "LEG_JOINTS"]
+
+#: the joints whose swing :func:`damp_depth_swing` scales (body-pose index = SMPL joint index - 1)
+LEG_JOINTS = ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")
 
 
-def _get(cfg: Any, key: str) -> float:
+def _get(cfg: Any, key: str, default: float | None = None) -> float:
+    if default is not None:
+        return float(cfg.get(key, default) if isinstance(cfg, dict) else getattr(cfg, key, default))
     return float(cfg[key] if isinstance(cfg, dict) else getattr(cfg, key))
+
+
+def damp_depth_swing(body_pose: np.ndarray, cam_root_orient: np.ndarray, amount: float,
+                     window: int) -> np.ndarray:
+    """``body_pose (T, 23, 3)`` with the leg swing a monocular fit loses in depth.
+
+    Per frame the hip, knee and ankle axis-angles' deviation from their centred running mean over ``window``
+    frames is scaled by ``1 - amount * cos^2(a)``, ``a`` the angle between the body's facing direction (its
+    local +z, through ``cam_root_orient (T, 3)``, the camera-frame root orientation) and the optical axis, both
+    in the camera's x-z plane: facing the camera or away from it ``1 - amount``, side-on 1.
+    """
+    from scipy.ndimage import uniform_filter1d
+    from scipy.spatial.transform import Rotation
+
+    from ..body.joints import JOINT_INDEX
+
+    if amount <= 0 or len(body_pose) == 0:
+        return body_pose
+    face = Rotation.from_rotvec(np.asarray(cam_root_orient, np.float64)).as_matrix()[:, :, 2]  # (T, 3)
+    cos2 = face[:, 2] ** 2 / np.maximum(face[:, 0] ** 2 + face[:, 2] ** 2, 1e-12)
+    scale = 1.0 - float(amount) * cos2
+    idx = [JOINT_INDEX[j] - 1 for j in LEG_JOINTS]
+    legs = np.asarray(body_pose, np.float64)[:, idx]
+    mean = uniform_filter1d(legs, size=max(1, int(window)), axis=0, mode="nearest")
+    out = np.array(body_pose, dtype=np.float64)
+    out[:, idx] = mean + scale[:, None, None] * (legs - mean)
+    return out
 
 
 def ou_noise(T: int, std: float, tau_frames: float, rng: np.random.Generator) -> np.ndarray:
@@ -95,7 +131,8 @@ def simulate_estimates(
     pelvis_est[:, :2] += rng.normal(size=(T, 2)) * _get(noise, "lateral_noise_std")
     est_trans = pelvis_est - j0_est
     est_root = perturb_rotations(cam_root_orient.astype(np.float64), _get(noise, "root_noise_deg"), rng)
-    est_pose = perturb_rotations(body_pose.astype(np.float64), _get(noise, "pose_noise_deg"), rng)
+    pose = damp_depth_swing(body_pose, cam_root_orient, _get(noise, "leg_swing_depth_damp", 0.0), round(fps))
+    est_pose = perturb_rotations(np.asarray(pose, np.float64), _get(noise, "pose_noise_deg"), rng)
 
     uv = project(torch.as_tensor(cam_joints, dtype=torch.float64), torch.as_tensor(K, dtype=torch.float64)).numpy()
     uv = uv + rng.normal(size=uv.shape) * _get(noise, "kp_noise_px")
