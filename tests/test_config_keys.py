@@ -230,8 +230,7 @@ def test_every_experiment_composes_applies_its_keys_and_builds(cfg_factory, path
 
 
 @pytest.mark.parametrize("override", ["model.torso_aug_deg=15.0", "model.arm_aug_deg=60.0", "model.arm_aug_prob=1.0",
-                                      "model.pose_noise_deg=20.0", "model.leg_damp_prob=1.0",
-                                      "model.leg_damp_prob=1.0 model.leg_damp_min=0.1"])
+                                      "model.pose_noise_deg=20.0"])
 def test_a_trajectory_augmentation_key_changes_the_training_poses(cfg_factory, override):
     from glamr.body import JOINT_INDEX
 
@@ -240,19 +239,13 @@ def test_a_trajectory_augmentation_key_changes_the_training_poses(cfg_factory, o
                                                          if not isinstance(v, list)], *extra])
         model = hydra.utils.instantiate(cfg.model, _recursive_=False)
         torch.manual_seed(0)
-        pose = torch.randn(8, 10, 23, 3) * 0.2
-        torch.manual_seed(0)
-        return model.augment_pose(pose)
+        return model.augment_pose(torch.zeros(8, 10, 23, 3))
 
-    *enable, key = override.split()  # "enable key": the key acts once the enabling one is set
-    base, other = augmented(enable), augmented([*enable, key])
+    base, other = augmented([]), augmented([override])
     assert not torch.equal(base, other)
     if override.startswith("model.torso"):
         torso = [JOINT_INDEX[j] - 1 for j in ("spine1", "spine2", "spine3", "neck", "head")]
         assert base[:, :, torso].abs().max() < other[:, :, torso].abs().max()
-    if override.startswith("model.leg_damp"):
-        legs = [JOINT_INDEX[j] - 1 for j in ("left_hip", "right_hip", "left_knee", "right_knee")]
-        assert other[:, :, legs].std(1).mean() < base[:, :, legs].std(1).mean()  # less swing (min 0.1 < 0.5)
 
 
 def test_tiny_network_sizes_reach_the_modules(cfg_factory):

@@ -12,7 +12,6 @@ from glamr.models.baselines import standing_still, walk_straight
 from glamr.models.infiller import InfillerModule
 from glamr.models.metrics import path_stats, root_errors
 from glamr.models.traj_pred import TrajPredModule, canonicalize, jitter_pose, predict_trajectory, psi_to_global
-from glamr.utils.errors import UserError
 
 torch.set_num_threads(1)
 
@@ -190,33 +189,6 @@ def test_pose_noise_augmentation_only_in_training():
     arms.train()
     moved = (arms.batch_cond(batch)[0]["joints"] - clean).norm(dim=-1).amax((0, 1))  # (24,) per joint
     assert float(moved[[1, 2, 4, 5, 7, 8, 10, 11]].max()) < 1e-5 and float(moved[20:].min()) > 1e-3  # legs / wrists, hands
-
-
-def test_damp_legs_shrinks_only_the_leg_swing():
-    """``leg_damp_prob``: the chosen sequences' hip, knee and ankle swing shrinks about its mean by one factor
-    in ``[leg_damp_min, 1]``; every other joint and the sequences not chosen are untouched."""
-    from glamr.body import JOINT_INDEX
-    from glamr.models.traj_pred import LEG_JOINTS, damp_legs
-
-    torch.manual_seed(0)
-    pose = torch.randn(8, 40, 23, 3) * 0.3
-    leg = [JOINT_INDEX[j] - 1 for j in LEG_JOINTS]
-    rest = [i for i in range(23) if i not in leg]
-    assert torch.equal(damp_legs(pose, 0.0, 0.5), pose)
-    assert torch.allclose(damp_legs(pose, 1.0, 1.0), pose, atol=1e-6)  # factor 1: unchanged
-    out = damp_legs(pose, 1.0, 0.5)
-    assert torch.equal(out[:, :, rest], pose[:, :, rest])
-    mean = pose[:, :, leg].mean(1, keepdim=True)
-    ratio = (out[:, :, leg] - mean).norm(dim=-1) / (pose[:, :, leg] - mean).norm(dim=-1)
-    per_seq = ratio.flatten(1)
-    assert torch.allclose(per_seq, per_seq[:, :1].expand_as(per_seq), atol=1e-4)  # one factor per sequence
-    assert float(per_seq.min()) >= 0.5 - 1e-5 and float(per_seq.max()) <= 1.0 + 1e-5
-    assert float(per_seq[:, 0].max() - per_seq[:, 0].min()) > 0.05  # drawn, not fixed
-    torch.manual_seed(2)
-    changed = (damp_legs(pose, 0.5, 0.5) != pose).flatten(1).any(1)
-    assert 0 < int(changed.sum()) < 8
-    with pytest.raises(UserError, match="model.leg_damp_min=1.5"):
-        TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, leg_damp_min=1.5)
 
 
 def test_randomize_arms_changes_only_the_arms():

@@ -37,10 +37,5 @@ pose_noise_deg: 5.0
 arm_aug_prob: 0.5
 arm_aug_deg: 30.0
 torso_aug_deg: 0.0
-# training only: in this fraction of the training sequences the hip, knee and ankle swing about its mean is
-# scaled by a factor drawn in [leg_damp_min, 1] at the same speed (glamr.models.traj_pred.damp_legs): the
-# smaller leg swing a monocular pose fit recovers of someone walking along the optical axis (0: off)
-leg_damp_prob: 0.0
-leg_damp_min: 0.5
 # columns of a multirun's summary table
 sweep_metrics: [test/pos_err, test/final_pos_err, test/heading_deg_err, test/straight_pos_err]

@@ -100,8 +100,6 @@ class TrajPredConfig:
     arm_aug_prob: float = 0.5  # training only: fraction of sequences whose arms are decoupled (randomize_arms)
     arm_aug_deg: float = 30.0  # ... with a fixed posture change of up to this angle per arm joint
     torso_aug_deg: float = 0.0  # ... and of up to this angle per spine, neck and head joint
-    leg_damp_prob: float = 0.0  # training only: fraction of sequences whose leg swing is scaled down (damp_legs)
-    leg_damp_min: float = 0.5  # ... by a factor drawn in [leg_damp_min, 1]
     sweep_metrics: list[str] = field(default_factory=lambda: ["test/pos_err", "test/final_pos_err",
                                                               "test/heading_deg_err", "test/straight_pos_err"])
 

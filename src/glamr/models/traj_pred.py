@@ -217,7 +217,6 @@ def make_cond(joints_local: torch.Tensor, rest: torch.Tensor | None = None, pad:
 ARM_JOINTS = ("left_collar", "right_collar", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
               "left_wrist", "right_wrist", "left_hand", "right_hand")
 TORSO_JOINTS = ("spine1", "spine2", "spine3", "neck", "head")
-LEG_JOINTS = ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")
 
 
 def jitter_pose(body_pose: torch.Tensor, max_deg: float) -> torch.Tensor:
@@ -263,28 +262,6 @@ def randomize_arms(body_pose: torch.Tensor, prob: float, max_deg: float, torso_d
     return out
 
 
-def damp_legs(body_pose: torch.Tensor, prob: float, min_scale: float) -> torch.Tensor:
-    """Leg swing scaled down at the same speed, for a fraction ``prob`` of the sequences of ``(B, T, 23, 3)``.
-
-    In a chosen sequence the hip, knee and ankle rotations' swing about their sequence mean is scaled by one
-    factor drawn in ``[min_scale, 1]``; the trajectory is unchanged. A monocular pose fit of a person walking
-    along the camera's optical axis recovers a smaller leg swing than the person's (the swing is in depth,
-    which the 2D keypoints hardly show); without this the predictor reads such a person as walking slowly.
-    """
-    sel = torch.rand(body_pose.shape[0], device=body_pose.device) < prob
-    if not bool(sel.any()):
-        return body_pose
-    idx = torch.tensor([JOINT_INDEX[j] - 1 for j in LEG_JOINTS], device=body_pose.device)
-    rv = body_pose[sel][:, :, idx]  # (b, T, L, 3)
-    mean = rv.mean(1, keepdim=True)
-    scale = min_scale + (1.0 - min_scale) * torch.rand(rv.shape[0], 1, 1, 1, device=rv.device, dtype=rv.dtype)
-    part = body_pose[sel].clone()
-    part[:, :, idx] = mean + scale * (rv - mean)
-    out = body_pose.clone()
-    out[sel] = part
-    return out
-
-
 class TrajPredModule(CVAEModule):
     """LightningModule of the trajectory predictor; ``load_from_checkpoint(path)`` needs no arguments."""
 
@@ -292,12 +269,8 @@ class TrajPredModule(CVAEModule):
                  default_window: int = 100, optimizer: dict | None = None, kl_weight: float = 1e-3,
                  num_samples: int = 5, monitor: str = "val/pos_err",
                  sweep_metrics: list[str] | None = None, pose_noise_deg: float = 5.0,
-                 arm_aug_prob: float = 0.5, arm_aug_deg: float = 30.0, torso_aug_deg: float = 0.0,
-                 leg_damp_prob: float = 0.0, leg_damp_min: float = 0.5) -> None:
+                 arm_aug_prob: float = 0.5, arm_aug_deg: float = 30.0, torso_aug_deg: float = 0.0) -> None:
         super().__init__()
-        for key, value in (("arm_aug_prob", arm_aug_prob), ("leg_damp_prob", leg_damp_prob), ("leg_damp_min", leg_damp_min)):
-            if not 0.0 <= float(value) <= 1.0:
-                raise UserError(f"model.{key}={value}: must be in [0, 1]")
         body = _plain(body)
         net = _plain(net) or {}
         sweep_metrics = list(_plain(sweep_metrics) or [])
@@ -319,10 +292,8 @@ class TrajPredModule(CVAEModule):
 
     def augment_pose(self, pose: torch.Tensor) -> torch.Tensor:
         """The training augmentations of ``pose (B, T, 23, 3)`` (``arm_aug_*``, ``torso_aug_deg``,
-        ``leg_damp_*``, ``pose_noise_deg``); the input itself when all are off."""
+        ``pose_noise_deg``); the input itself when all are off."""
         h = self.hparams
-        if h.get("leg_damp_prob", 0.0) > 0:
-            pose = damp_legs(pose, float(h.leg_damp_prob), float(h.leg_damp_min))
         if h.arm_aug_prob > 0:
             pose = randomize_arms(pose, float(h.arm_aug_prob), float(h.arm_aug_deg), float(h.torso_aug_deg))
         if h.pose_noise_deg > 0:
@@ -335,7 +306,7 @@ class TrajPredModule(CVAEModule):
         joints, pose = batch["joints_local"], batch["body_pose"]
         if self.training:
             h = self.hparams
-            if h.arm_aug_prob > 0 or h.pose_noise_deg > 0 or h.get("leg_damp_prob", 0.0) > 0:
+            if h.arm_aug_prob > 0 or h.pose_noise_deg > 0:
                 pose = self.augment_pose(pose)
                 b = batch.get("betas")
                 with torch.no_grad():  # root-free joints (B, T, 24, 3) of the augmented pose
