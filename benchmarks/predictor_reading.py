@@ -57,11 +57,15 @@ def main(argv: list[str]) -> dict:
     from glamr.models.traj_infer import predict_trajectory
     from glamr.models.traj_pred import TrajPredModule
     from glamr.scenes.datasets import load_dataset
+    from glamr.scenes.estimator import damp_depth_swing
     from glamr.utils.errors import UserError
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--traj-pred", action="append", default=[], metavar="LABEL=CKPT")
     ap.add_argument("--min-frames", type=int, default=60)
+    ap.add_argument("--undamp", type=float, default=0.0,
+                    help="give the estimated legs back the swing lost in depth (glamr.scenes.estimator.damp_depth_swing "
+                         "with undo=True, through the estimated camera-frame root orientation) before predicting")
     args, overrides = ap.parse_known_args(argv)
     preds = []
     for item in args.traj_pred or ["make_demo=checkpoints/traj_pred.ckpt"]:
@@ -88,7 +92,11 @@ def main(argv: list[str]) -> dict:
             if true_len < 0.5:  # standing: a ratio of lengths means nothing
                 continue
             vis = torch.ones(b - a, dtype=torch.bool)
-            est = smooth_rotations(torch.as_tensor(np.nan_to_num(p.est_body_pose[a:b]), dtype=torch.float32), vis, sigma)
+            est_pose = np.nan_to_num(p.est_body_pose[a:b])
+            if args.undamp > 0:
+                est_pose = damp_depth_swing(est_pose, np.nan_to_num(p.est_root_orient[a:b]), args.undamp,
+                                            round(float(sc.fps)), undo=True)
+            est = smooth_rotations(torch.as_tensor(est_pose, dtype=torch.float32), vis, sigma)
             gt = torch.as_tensor(p.gt_body_pose[a:b], dtype=torch.float32)
             hip = lambda x: float(np.asarray(x)[:, [0, 1], 0].std(0).mean())  # noqa: E731
             row = {"scene": sc.name, "person": k, "frames": b - a, "true_m": true_len,

@@ -75,3 +75,17 @@ def test_a_synthetic_scene_loses_leg_swing_in_depth(cfg_factory):
     np.testing.assert_array_equal(b.est_trans, a.est_trans)  # nothing else of the estimate changes
     np.testing.assert_array_equal(b.kp2d, a.kp2d)
     assert torch.is_tensor(torch.as_tensor(b.est_body_pose))
+
+
+def test_undo_gives_the_lost_swing_back_and_skips_frames_without_a_pose():
+    pose, R = _walk(), _facing(20.0)
+    lost = damp_depth_swing(pose, R, 0.45, window=30)
+    back = damp_depth_swing(lost, R, 0.45, window=30, undo=True)
+    np.testing.assert_allclose(back[30:-30], pose[30:-30], atol=1e-6)  # the running mean is exact in the middle
+    valid = np.ones(len(pose), bool)
+    valid[40:50] = False
+    gap = lost.copy()
+    gap[~valid] = 0.0  # an estimate holds zeros where the person is not seen
+    out = damp_depth_swing(gap, R, 0.45, window=30, undo=True, valid=valid)
+    np.testing.assert_array_equal(out[~valid], 0.0)
+    assert np.abs(out[valid][:, LEGS]).max() < 1.5 * np.abs(pose[:, LEGS]).max()  # zeros did not enter the mean

@@ -31,6 +31,8 @@ log = logging.getLogger(__name__)
 GENERATOR_VERSION = 10
 
 _IGNORED_KEYS = ("cache_dir", "scene_dir", "eval_joints", "metrics")
+#: (group, key) of settings added after records were cached: at 0 (off) they are left out of the hash
+_ADDED_OFF_KEYS = (("estimator", "leg_swing_depth_damp"), ("pose", "depth_swing_restore"))
 
 
 def _as_config(cfg: Any) -> DictConfig:
@@ -42,9 +44,10 @@ def _as_config(cfg: Any) -> DictConfig:
 def dataset_key(cfg_dataset: Any, body_cfg: Any = None, data_cfg: Any = None) -> str:
     """Hash (12 hex digits) of everything that changes the generated records."""
     d = {k: v for k, v in _plain(cfg_dataset).items() if k not in _IGNORED_KEYS}
-    est = d.get("estimator")
-    if isinstance(est, dict) and not est.get("leg_swing_depth_damp", 0.0):  # off: the records of before the key
-        d["estimator"] = {k: v for k, v in est.items() if k != "leg_swing_depth_damp"}
+    for group, key in _ADDED_OFF_KEYS:  # off: the records made before the key existed stay current
+        sub = d.get(group)
+        if isinstance(sub, dict) and not sub.get(key, 0.0):
+            d[group] = {k: v for k, v in sub.items() if k != key}
     blob = json.dumps({"dataset": d, "body": _plain(body_cfg), "data": _plain(data_cfg),
                        "format": FORMAT_VERSION, "generator": GENERATOR_VERSION}, sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]

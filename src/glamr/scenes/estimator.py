@@ -43,7 +43,7 @@ def _get(cfg: Any, key: str, default: float | None = None) -> float:
 
 
 def damp_depth_swing(body_pose: np.ndarray, cam_root_orient: np.ndarray, amount: float,
-                     window: int) -> np.ndarray:
+                     window: int, undo: bool = False, valid: np.ndarray | None = None) -> np.ndarray:
     """``body_pose (T, 23, 3)`` with the leg swing a monocular fit loses in depth.
 
     Per frame the hip, knee and ankle axis-angles' deviation from their centred running mean over ``window``
@@ -61,11 +61,17 @@ def damp_depth_swing(body_pose: np.ndarray, cam_root_orient: np.ndarray, amount:
     face = Rotation.from_rotvec(np.asarray(cam_root_orient, np.float64)).as_matrix()[:, :, 2]  # (T, 3)
     cos2 = face[:, 2] ** 2 / np.maximum(face[:, 0] ** 2 + face[:, 2] ** 2, 1e-12)
     scale = 1.0 - float(amount) * cos2
+    if undo:
+        scale = 1.0 / np.maximum(scale, 1e-3)
     idx = [JOINT_INDEX[j] - 1 for j in LEG_JOINTS]
     legs = np.asarray(body_pose, np.float64)[:, idx]
-    mean = uniform_filter1d(legs, size=max(1, int(window)), axis=0, mode="nearest")
+    m = np.ones(len(legs)) if valid is None else np.asarray(valid, np.float64)
+    size = max(1, int(window))
+    num = uniform_filter1d(legs * m[:, None, None], size=size, axis=0, mode="nearest")
+    mean = num / np.maximum(uniform_filter1d(m, size=size, mode="nearest"), 1e-9)[:, None, None]
     out = np.array(body_pose, dtype=np.float64)
-    out[:, idx] = mean + scale[:, None, None] * (legs - mean)
+    new = mean + scale[:, None, None] * (legs - mean)
+    out[:, idx] = np.where(m[:, None, None] > 0, new, legs)
     return out
 
 
