@@ -104,34 +104,6 @@ def test_pose_fit_recovers_a_synthetic_motion():
     assert (uv - kp[..., :2]).norm(dim=-1)[m].mean() < 2.0
 
 
-def test_depth_swing_restore_widens_only_the_fitted_legs_swing():
-    """``pose.depth_swing_restore``: the fitted hip, knee and ankle swing grows (most facing along the optical
-    axis); the other joints, the root and the translation are the fit's; invisible frames stay zero."""
-    from glamr.scenes.estimator import LEG_JOINTS
-
-    body = SkeletonBodyModel()
-    K = intrinsics_from_image_size(960, 540, 60.0)
-    pose, root, trans = _walk()
-    lm2d, lmw, _ = _landmarks(body, pose, root, trans, K)
-    T = lm2d.shape[0]
-    vis = np.ones(T, bool)
-    vis[15:18] = False
-    lm2d[~vis] = 0
-    lmw[~vis] = 0
-    tr = Track(id=0, frames=np.arange(T), bbox=np.zeros((T, 4), np.float32), vis=vis, lm2d=lm2d, lmw=lmw)
-    cfg = {"iters": 40, "refine_iters": 0}
-    a = fit_track(tr, K.numpy(), body, fps=30.0, cfg=cfg)
-    b = fit_track(tr, K.numpy(), body, fps=30.0, cfg={**cfg, "depth_swing_restore": 0.5})
-    legs = [JOINT_INDEX[j] - 1 for j in LEG_JOINTS]
-    others = [i for i in range(23) if i not in legs]
-    np.testing.assert_array_equal(b["est_body_pose"][:, others], a["est_body_pose"][:, others])
-    np.testing.assert_array_equal(b["est_root_orient"], a["est_root_orient"])
-    np.testing.assert_array_equal(b["est_trans"], a["est_trans"])
-    assert (b["est_body_pose"][~vis] == 0).all()
-    swing = lambda e: e["est_body_pose"][vis][:, legs].std(0).mean()  # noqa: E731
-    assert 1.0 < swing(b) / swing(a) <= 2.0 + 1e-6  # divided by 1 - 0.5 cos^2: at most x2
-
-
 def test_kp2d_mapping_confidences():
     lm = np.random.default_rng(0).uniform(0, 100, (3, 33, 3)).astype(np.float32)
     lm[..., 2] = 0.9

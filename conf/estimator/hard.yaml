@@ -9,6 +9,9 @@ depth_noise_std: 0.05
 lateral_noise_std: 0.03
 root_noise_deg: 10.0
 pose_noise_deg: 10.0
+# the hip, knee and ankle swing lost facing along the optical axis: swing x (1 - 0.45 cos^2(facing, axis)),
+# the video front end's loss (glamr.scenes.estimator.damp_depth_swing)
+leg_swing_depth_damp: 0.45
 betas_noise_std: 0.8
 kp_noise_px: 8.0
 kp_conf_min: 0.3

@@ -32,7 +32,7 @@ GENERATOR_VERSION = 10
 
 _IGNORED_KEYS = ("cache_dir", "scene_dir", "eval_joints", "metrics")
 #: (group, key) of settings added after records were cached: at 0 (off) they are left out of the hash
-_ADDED_OFF_KEYS = (("estimator", "leg_swing_depth_damp"), ("pose", "depth_swing_restore"))
+_ADDED_OFF_KEYS = (("estimator", "leg_swing_depth_damp"),)
 
 
 def _as_config(cfg: Any) -> DictConfig:

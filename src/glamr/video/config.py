@@ -50,10 +50,6 @@ class PoseConfig:
     trans_smooth: List[float] = field(default_factory=lambda: [5.0, 5.0, 50.0])  # T~ (x, y, depth)
     reproj_weight: float = 1.0
     min_conf: float = 0.3  # keypoints below this visibility are left out
-    # the hip, knee and ankle swing the fit loses where the body faces along the optical axis (the swing is in
-    # depth, which MediaPipe's landmarks understate), given back: the swing about its 1-second running mean
-    # divided by 1 - value * cos^2(facing, optical axis) (glamr.scenes.estimator.damp_depth_swing); 0: off
-    depth_swing_restore: float = 0.0
 
 
 @dataclass

@@ -310,11 +310,6 @@ def fit_track(track: Track, K: np.ndarray, body: BodyModel, fps: float = 30.0,
         body_pose = matrix_to_aa(R_body).numpy()
         root = matrix_to_aa(R_root).numpy()
         tr = trans.numpy().copy()
-        if float(c["depth_swing_restore"]) > 0 and bool(okf.any()):
-            from ..scenes.estimator import damp_depth_swing
-
-            body_pose = damp_depth_swing(body_pose, root, float(c["depth_swing_restore"]), max(1, round(fps)),
-                                         undo=True, valid=okf)
         body_pose[z], root[z], tr[z] = 0.0, 0.0, 0.0
         kp = kp2d_np.copy()
         kp[z, :, 2] = 0.0
