@@ -22,7 +22,8 @@ import numpy as np
 
 
 def _longest_run(vis: np.ndarray) -> tuple[int, int]:
-    best, start, cur = (0, 0), None, 0
+    """``(start, stop)`` of the longest run of true entries of ``vis`` ((0, 0) if none)."""
+    best, start = (0, 0), None
     for i, v in enumerate(list(vis) + [False]):
         if v and start is None:
             start = i

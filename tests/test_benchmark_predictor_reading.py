@@ -39,6 +39,9 @@ def test_a_tiny_split_reads_every_walker_and_a_bad_checkpoint_is_one_line(tiny_c
     assert out["people"] >= 1 and "| test_000 |" in text
     assert 0.5 < out["hip_swing_mean"] < 1.5  # the simulated estimator's poses swing about as the true ones
     assert np.isfinite(out["tiny"]["est_over_true"]) and np.isfinite(out["tiny"]["gt_over_true"])
+    wider = main([f"--traj-pred=tiny={traj}", "--min-frames=30", "--undamp=0.45", "dataset.num_sequences=1",
+                  "dataset.seconds=[4.0,4.0]", f"paths.cache_dir={tmp_path}"])
+    assert wider["people"] == out["people"] and wider["hip_swing_mean"] > out["hip_swing_mean"]  # swing given back
     from glamr.utils.errors import UserError
 
     with pytest.raises(UserError, match="no such checkpoint"):

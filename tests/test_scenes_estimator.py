@@ -54,9 +54,7 @@ def test_off_returns_the_pose_and_the_split_keeps_its_cache_key(cfg_factory):
 
 
 def test_a_synthetic_scene_loses_leg_swing_in_depth(cfg_factory):
-    """On a generated scene the key shrinks the estimated legs' swing, most for people facing along the axis."""
-    import torch
-
+    """On a generated scene the key shrinks the estimated legs' swing and changes nothing else of the estimate."""
     from glamr.body import SkeletonBodyModel
     from glamr.scenes.synthetic import generate_scene
     from test_scenes_synthetic import walk_motion
@@ -74,7 +72,6 @@ def test_a_synthetic_scene_loses_leg_swing_in_depth(cfg_factory):
     assert 0.4 - 1e-3 <= ratio < 0.999
     np.testing.assert_array_equal(b.est_trans, a.est_trans)  # nothing else of the estimate changes
     np.testing.assert_array_equal(b.kp2d, a.kp2d)
-    assert torch.is_tensor(torch.as_tensor(b.est_body_pose))
 
 
 def test_undo_gives_the_lost_swing_back_and_skips_frames_without_a_pose():

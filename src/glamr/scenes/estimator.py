@@ -49,7 +49,9 @@ def damp_depth_swing(body_pose: np.ndarray, cam_root_orient: np.ndarray, amount:
     Per frame the hip, knee and ankle axis-angles' deviation from their centred running mean over ``window``
     frames is scaled by ``1 - amount * cos^2(a)``, ``a`` the angle between the body's facing direction (its
     local +z, through ``cam_root_orient (T, 3)``, the camera-frame root orientation) and the optical axis, both
-    in the camera's x-z plane: facing the camera or away from it ``1 - amount``, side-on 1.
+    in the camera's x-z plane: facing the camera or away from it ``1 - amount``, side-on 1. ``undo``: divided
+    instead (an estimate whose swing was lost so is given it back). ``valid (T,)``: the frames that hold a pose
+    (the running mean is over those; the other frames are returned as they are).
     """
     from scipy.ndimage import uniform_filter1d
     from scipy.spatial.transform import Rotation
