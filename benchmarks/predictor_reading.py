@@ -23,15 +23,13 @@ import numpy as np
 
 def _longest_run(vis: np.ndarray) -> tuple[int, int]:
     """``(start, stop)`` of the longest run of true entries of ``vis`` ((0, 0) if none)."""
-    best, start = (0, 0), None
-    for i, v in enumerate(list(vis) + [False]):
-        if v and start is None:
-            start = i
-        if not v and start is not None:
-            if i - start > best[1] - best[0]:
-                best = (start, i)
-            start = None
-    return best
+    from glamr.data.resample import true_runs
+
+    starts, stops = true_runs(vis)
+    if not len(starts):
+        return 0, 0
+    i = int(np.argmax(stops - starts))
+    return int(starts[i]), int(stops[i])
 
 
 def _path_length(xy: np.ndarray) -> float:
