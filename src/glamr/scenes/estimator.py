@@ -36,9 +36,7 @@ __all__ = ["simulate_estimates", "ou_noise", "perturb_rotations", "damp_depth_sw
 LEG_JOINTS = ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")
 
 
-def _get(cfg: Any, key: str, default: float | None = None) -> float:
-    if default is not None:
-        return float(cfg.get(key, default) if isinstance(cfg, dict) else getattr(cfg, key, default))
+def _get(cfg: Any, key: str) -> float:
     return float(cfg[key] if isinstance(cfg, dict) else getattr(cfg, key))
 
 
@@ -139,7 +137,7 @@ def simulate_estimates(
     pelvis_est[:, :2] += rng.normal(size=(T, 2)) * _get(noise, "lateral_noise_std")
     est_trans = pelvis_est - j0_est
     est_root = perturb_rotations(cam_root_orient.astype(np.float64), _get(noise, "root_noise_deg"), rng)
-    pose = damp_depth_swing(body_pose, cam_root_orient, _get(noise, "leg_swing_depth_damp", 0.0), round(fps))
+    pose = damp_depth_swing(body_pose, cam_root_orient, _get(noise, "leg_swing_depth_damp"), round(fps))
     est_pose = perturb_rotations(np.asarray(pose, np.float64), _get(noise, "pose_noise_deg"), rng)
 
     uv = project(torch.as_tensor(cam_joints, dtype=torch.float64), torch.as_tensor(K, dtype=torch.float64)).numpy()
