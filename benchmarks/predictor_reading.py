@@ -126,7 +126,7 @@ def main(argv: list[str]) -> dict:
         est = sum(r[f"{lab}:est_m"] for r in rows) / total
         gtr = sum(r[f"{lab}:gt_m"] for r in rows) / total
         along = [r for r in rows if r["angle_deg"] < 45]
-        al = sum(r[f"{lab}:est_m"] for r in along) / max(sum(r["true_m"] for r in along), 1e-9) if along else float("nan")
+        al = sum(r[f"{lab}:est_m"] for r in along) / sum(r["true_m"] for r in along) if along else float("nan")
         summary[lab] = {"est_over_true": est, "gt_over_true": gtr, "est_over_true_along_axis": al}
         print(f"{lab}: path on the front end's poses {est:.2f} of the true length, on the true poses {gtr:.2f}; "
               f"people walking within 45° of the optical axis ({len(along)}): {al:.2f}")
