@@ -357,6 +357,21 @@ def test_check_frames_and_margin_decide_the_fallback_to_slerp(cfg_factory):
     assert m3.hparams.check_frames == 3
 
 
+def test_posterior_input_reaches_the_net(cfg_factory):
+    from test_models_infiller import _batch
+
+    got = {}
+    for ov in ([], ["model.net.posterior_input=pose"]):
+        cfg, m = _tiny_model(cfg_factory, "infiller", ov)
+        m.eval()  # no dropout in the comparison
+        cond, target = m.batch_cond(_batch())
+        with torch.no_grad():  # the true pose changed on the visible frames only
+            q = m.net.posterior(cond, target).mu
+            moved = m.net.posterior(cond, target + 0.5 * cond["vis"][..., None]).mu
+        got[cfg.model.net.posterior_input] = (m.net.post_in.net[0].in_features, torch.allclose(q, moved, atol=1e-6))
+    assert got == {"gap": (139, True), "pose": (138, False)}
+
+
 def test_best_of_and_its_weight_change_the_training_loss(cfg_factory):
     from test_models_infiller import _batch
 

@@ -354,3 +354,36 @@ def test_the_test_step_reports_the_checked_metrics(model):
         assert rows["checked"] == pytest.approx(float(m.test_metrics[want].compute()), rel=1e-5)
     with pytest.raises(UserError, match="model.check_frames=-1"):
         InfillerModule(body={"name": "skeleton"}, net=TINY, window=20, check_frames=-1)
+
+
+def test_gap_posterior_reads_only_what_the_visible_frames_slerp_misses():
+    """``posterior_input=gap``: q(z | .) sees the true pose minus the visible frames' slerp on the hidden
+    frames (and where they are); ``pose`` (the paper's) sees the true pose of every frame."""
+    batch = _batch()
+    torch.manual_seed(0)
+    gap = InfillerModule(body={"name": "skeleton"}, net={**TINY, "residual": True, "posterior_input": "gap"},
+                         window=20).eval()
+    torch.manual_seed(0)
+    pose = InfillerModule(body={"name": "skeleton"}, net={**TINY, "residual": True}, window=20).eval()
+    assert gap.net.posterior_input == "gap" and pose.net.posterior_input == "pose"
+    cond, target = gap.batch_cond(batch)
+    seen = cond["vis"][..., None]
+    moved_seen = target + 0.5 * seen  # the true pose changed on visible frames only
+    moved_hidden = target + 0.5 * ~seen
+    with torch.no_grad():
+        q = gap.net.posterior(cond, target).mu
+        # the visible frames' truth is the condition: the gap posterior does not read it again
+        assert torch.allclose(gap.net.posterior(cond, moved_seen).mu, q, atol=1e-6)
+        assert not torch.allclose(gap.net.posterior(cond, moved_hidden).mu, q, atol=1e-3)
+        pc, pt = pose.batch_cond(batch)
+        assert not torch.allclose(pose.net.posterior(pc, moved_seen).mu, pose.net.posterior(pc, pt).mu, atol=1e-3)
+
+
+def test_posterior_input_bad_value_and_old_checkpoints():
+    from glamr.utils.errors import UserError
+
+    with pytest.raises(UserError, match="model.net.posterior_input='truth'"):
+        InfillerModule(body={"name": "skeleton"}, net={**TINY, "posterior_input": "truth"}, window=20)
+    # a checkpoint written before the key (its net has no posterior_input) rebuilds the paper's posterior
+    old = InfillerModule(body={"name": "skeleton"}, net={**TINY, "residual": True}, window=20)
+    assert old.net.posterior_input == "pose" and old.net.post_in.net[0].in_features == 138

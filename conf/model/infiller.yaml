@@ -20,6 +20,9 @@ net:
   latent_dim: 128
   # decode a correction on top of the slerp of the visible frames (false: the pose itself, the paper's)
   residual: true
+  # what the posterior reads: gap (the true pose minus the visible frames' slerp on the hidden frames, and the
+  # visibility flag) | pose (the true pose of every frame, the paper's)
+  posterior_input: gap
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

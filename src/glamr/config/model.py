@@ -29,6 +29,9 @@ class InfillerNetConfig:
     # True: decode a correction added (in 6D) to the slerp of the visible frames, zero at initialisation;
     # False: decode the pose itself (the paper's network)
     residual: bool = True
+    # what the posterior q(z | .) reads: gap (the true pose minus the visible frames' slerp on the hidden
+    # frames, and the visibility flag: what the condition lacks) | pose (the true pose of every frame, the paper's)
+    posterior_input: str = "gap"
 
 
 @dataclass

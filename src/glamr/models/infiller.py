@@ -51,6 +51,11 @@ def _relative_time(time: torch.Tensor) -> torch.Tensor:
     return (time - time[:, :1]).float()
 
 
+#: what the posterior q(z | .) reads: ``pose``, the true pose of every frame (the paper's); ``gap``, the true
+#: pose minus the slerp of the visible frames on the hidden frames, with the visibility flag (the condition)
+POSTERIOR_INPUTS = ("pose", "gap")
+
+
 class InfillerNet(CVAE):
     """CVAE over body-pose windows.
 
@@ -61,10 +66,14 @@ class InfillerNet(CVAE):
 
     def __init__(self, d_model: int = 256, nhead: int = 8, num_layers: int = 2, ff_dim: int = 512,
                  dropout: float = 0.1, mlp_hidden: tuple[int, ...] = (512, 256), latent_dim: int = 128,
-                 residual: bool = True, kl_weight: float = 1e-3, free_bits: float = 0.0,
-                 joint_weight: float = 0.0, best_of: int = 0, best_of_weight: float = 1.0) -> None:
+                 residual: bool = True, posterior_input: str = "pose", kl_weight: float = 1e-3,
+                 free_bits: float = 0.0, joint_weight: float = 0.0, best_of: int = 0,
+                 best_of_weight: float = 1.0) -> None:
         super().__init__(latent_dim, kl_weight, free_bits)
         self.residual = bool(residual)
+        if posterior_input not in POSTERIOR_INPUTS:
+            raise UserError(f"model.net.posterior_input={posterior_input!r}: give one of {', '.join(POSTERIOR_INPUTS)}")
+        self.posterior_input = posterior_input
         self.joint_weight = float(joint_weight)
         # training only: the best of this many prior samples is also scored (0: off), with this weight
         self.best_of = int(best_of)
@@ -79,7 +88,7 @@ class InfillerNet(CVAE):
         self.prior_query = QueryTransformer(2, **stack)
         self.prior_head = GaussianHead(d_model, latent_dim)
         # posterior q(z | GT motion): token MLP, two learnable tokens appended -> transformer -> (mu, logvar)
-        self.post_in = MLP(POSE_DIM, mlp_hidden, d_model)
+        self.post_in = MLP(POSE_DIM + (posterior_input == "gap"), mlp_hidden, d_model)
         self.post_tokens = nn.Parameter(torch.randn(2, d_model) * 0.02)
         self.post_enc = TransformerStack(**stack)
         self.post_head = GaussianHead(d_model, latent_dim)
@@ -101,6 +110,9 @@ class InfillerNet(CVAE):
         return self.prior_head(q[:, 0], q[:, 1])
 
     def posterior(self, cond: dict[str, torch.Tensor], target: torch.Tensor) -> DiagGaussian:
+        if self.posterior_input == "gap":  # what the visible frames' slerp misses, and where
+            vis = cond["vis"].to(target.dtype)[..., None]
+            target = torch.cat([(target - slerp_base(cond)) * (1.0 - vis), vis], dim=-1)
         x = self.post_in(target) + self.time_enc(_relative_time(cond["time"]))
         B, T = x.shape[:2]
         x = torch.cat([x, self.post_tokens.unsqueeze(0).expand(B, -1, -1)], dim=1)
@@ -212,7 +224,7 @@ class InfillerModule(CVAEModule):
         super().__init__()
         body = _plain(body)
         # a net without ``residual`` (a checkpoint written before the key) is the direct network
-        net = {"residual": False, **(_plain(net) or {})}
+        net = {"residual": False, "posterior_input": "pose", **(_plain(net) or {})}
         sweep_metrics = list(_plain(sweep_metrics) or [])
         optimizer = _plain(optimizer) or {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
         self.save_hyperparameters()
