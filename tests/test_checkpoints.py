@@ -238,3 +238,21 @@ def _untrained(tmp_path: Path) -> Path:
     path = tmp_path / "untrained.ckpt"
     save_tiny_checkpoint(module, path)
     return path
+
+
+def test_a_checkpoint_written_before_a_key_holds_its_legacy_value():
+    """An infiller checkpoint without ``net.posterior_input`` holds the paper's posterior: a config that builds
+    the ``gap`` posterior differs from it (and names the key), one with ``pose`` does not."""
+    from glamr.models.infiller import InfillerModule
+    from glamr.utils.checkpoint import model_differences
+
+    module, _ = _tiny_module("infiller")
+    saved = dict(module.hparams)
+    saved["net"] = {k: v for k, v in saved["net"].items() if k != "posterior_input"}  # written before the key
+    free = ("num_samples", "monitor", "sweep_metrics", "optimizer")
+    cfg = compose("train", _overrides("infiller"))
+    assert cfg.model.net.posterior_input == "gap"
+    assert model_differences(saved, cfg.model, free) == [("net.posterior_input", "pose", "gap")]
+    cfg = compose("train", _overrides("infiller", ["model.net.posterior_input=pose"]))
+    assert model_differences(saved, cfg.model, free) == []
+    assert InfillerModule(**saved).net.posterior_input == "pose"

@@ -214,6 +214,9 @@ class InfillerModule(CVAEModule):
     ``InfillerModule.load_from_checkpoint(path)`` rebuilds the model, body model included.
     """
 
+    #: what a checkpoint written before these keys holds: the direct network with the paper's posterior
+    LEGACY_HPARAMS = {"net.residual": False, "net.posterior_input": "pose"}
+
     def __init__(self, body: dict | None = None, net: dict | None = None, window: int = 50,
                  default_window: int = 50, context_frac: float = 0.2, lookahead_frac: float = 0.2,
                  optimizer: dict | None = None, kl_weight: float = 1e-3, kl_free_bits: float = 0.0,
@@ -223,8 +226,8 @@ class InfillerModule(CVAEModule):
                  monitor: str = "val/sample_pa_mpjpe", sweep_metrics: list[str] | None = None) -> None:
         super().__init__()
         body = _plain(body)
-        # a net without ``residual`` (a checkpoint written before the key) is the direct network
-        net = {"residual": False, "posterior_input": "pose", **(_plain(net) or {})}
+        # a net without ``residual`` / ``posterior_input`` (a checkpoint written before the keys): LEGACY_HPARAMS
+        net = {**{k.split(".", 1)[1]: v for k, v in self.LEGACY_HPARAMS.items()}, **(_plain(net) or {})}
         sweep_metrics = list(_plain(sweep_metrics) or [])
         optimizer = _plain(optimizer) or {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
         self.save_hyperparameters()

@@ -103,16 +103,32 @@ def model_differences(saved: dict[str, Any], model_cfg: Any, free: tuple[str, ..
     """``(key, checkpoint value, config value)`` for every model setting that differs (dotted keys).
 
     A key the config has and the checkpoint lacks (a setting added after the checkpoint was written) is
-    not a difference; a key only the checkpoint has is (the config builds another network).
+    not a difference, unless the module's class names the value such a checkpoint holds
+    (``LEGACY_HPARAMS``, dotted keys: e.g. the infiller's ``net.posterior_input`` is ``pose`` in a checkpoint
+    written before the key); a key only the checkpoint has is a difference (the config builds another network).
     """
-    want = {k: v for k, v in dict(_plain(model_cfg)).items() if k != "_target_"}
-    a = {k: v for k, v in _flatten(dict(saved)).items() if k.split(".")[0] not in free}
+    plain = dict(_plain(model_cfg))
+    want = {k: v for k, v in plain.items() if k != "_target_"}
+    a = {**_legacy_hparams(plain.get("_target_")), **_flatten(dict(saved))}
+    a = {k: v for k, v in a.items() if k.split(".")[0] not in free}
     b = {k: v for k, v in _flatten(want).items() if k.split(".")[0] not in free}
     diffs = []
     for k in sorted(a):
         if b.get(k, _MISSING) != a[k]:
             diffs.append((k, a[k], b.get(k, _MISSING)))
     return diffs
+
+
+def _legacy_hparams(target: Any) -> dict[str, Any]:
+    """``LEGACY_HPARAMS`` of the module class ``target`` names (dotted path), or {}."""
+    if not target:
+        return {}
+    try:
+        from hydra.utils import get_class
+
+        return dict(getattr(get_class(str(target)), "LEGACY_HPARAMS", {}))
+    except Exception:  # noqa: BLE001 - an unknown target has no legacy values
+        return {}
 
 
 def _value(v: Any) -> str:
