@@ -176,14 +176,18 @@ class InfillerNet(CVAE):
 
 
 def slerp_base(cond: dict[str, torch.Tensor]) -> torch.Tensor:
-    """6D slerp ``(B, T, 138)`` of a condition's visible frames (visible frames: their pose)."""
-    pose, vis = cond["pose"], cond["vis"]
-    B, T = pose.shape[:2]
-    ident = aa_to_rot6d(pose.new_zeros(NUM_POSE_JOINTS, 3)).reshape(POSE_DIM)
-    p6 = torch.where(vis[..., None], pose, ident)  # invisible frames hold zeros, not a rotation
-    aa = rot6d_to_aa(p6.reshape(B, T, NUM_POSE_JOINTS, 6))
-    base = aa_to_rot6d(slerp_infill(aa, vis)).reshape(B, T, POSE_DIM)
-    return torch.where(vis[..., None], pose, base)
+    """6D slerp ``(B, T, 138)`` of a condition's visible frames (visible frames: their pose), computed once per
+    condition and kept in ``cond["slerp"]`` (the posterior and the decoder both read it; ``repeat_cond`` repeats
+    it with the rest)."""
+    if "slerp" not in cond:
+        pose, vis = cond["pose"], cond["vis"]
+        B, T = pose.shape[:2]
+        ident = aa_to_rot6d(pose.new_zeros(NUM_POSE_JOINTS, 3)).reshape(POSE_DIM)
+        p6 = torch.where(vis[..., None], pose, ident)  # invisible frames hold zeros, not a rotation
+        aa = rot6d_to_aa(p6.reshape(B, T, NUM_POSE_JOINTS, 6))
+        base = aa_to_rot6d(slerp_infill(aa, vis)).reshape(B, T, POSE_DIM)
+        cond["slerp"] = torch.where(vis[..., None], pose, base)
+    return cond["slerp"]
 
 
 def make_cond(pose6d: torch.Tensor, vis: torch.Tensor, time: torch.Tensor | None = None,
