@@ -59,6 +59,7 @@ def _differs(a, b) -> bool:
     ("optim.psi_weights=[30.0,100.0,10000.0,50.0,10000.0]", True),
     ("optim.psi_step_scale=[0.5,0.5,1.0,0.2,1.0]", True),
     ("optim.reg_still_gain=1e6", True),
+    ("optim.reg_unseen_weight=0.5", True),
     ("optim.place_step_scale=0.1", True),
     ("optim.robust_sigma=5.0", True),
     ("optim.traj_rot_weight=10.0", True),
@@ -151,6 +152,7 @@ def test_optim_variants_override_only_what_they_change():
     assert paper.stages["warmup"].solo_vars is None
     assert paper.camera_init == "eq1" and default.camera_init == "drift"
     assert paper.stages["common"].iters == 0 and default.stages["common"].vars == ["common"]  # not in the paper
+    assert paper.reg_unseen_weight == 1.0 != default.reg_unseen_weight
 
 
 @pytest.mark.parametrize("key", ["depth_drift_std", "depth_drift_time", "depth_noise_std", "lateral_noise_std",

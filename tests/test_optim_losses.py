@@ -83,6 +83,23 @@ def test_trajectory_regularizer_holds_a_standing_person_harder_than_a_walker():
     assert float(trajectory_regularizer(z, psi_hat, exists, still_gain=100.0)) == pytest.approx(100.0)
 
 
+def test_trajectory_regularizer_step_factor_scales_the_steps_only():
+    """step_factor (reg_unseen_weight on unseen frames): dx, dy and dphi of a frame times its factor; height and
+    tilt keep their weights."""
+    psi_hat = torch.zeros(1, 2, 10, dtype=torch.float64)
+    exists = torch.ones(1, 2, dtype=torch.bool)
+    factor = torch.tensor([[1.0, 0.1]], dtype=torch.float64)  # frame 1 unseen
+    psi = psi_hat.clone()
+    psi[0, :, 0] += 1.0  # dx weight 3 on both frames
+    psi[0, :, 3] += 0.5  # dphi weight 5: 1.25 per frame
+    assert float(trajectory_regularizer(psi, psi_hat, exists)) == pytest.approx(3.0 + 1.25)
+    assert float(trajectory_regularizer(psi, psi_hat, exists, step_factor=factor)) == pytest.approx(
+        0.5 * ((3.0 + 1.25) + 0.1 * (3.0 + 1.25)))
+    z = psi_hat.clone()
+    z[0, :, 2] += 0.1  # height: 10000 * 0.01 = 100 on every frame, whatever the factor
+    assert float(trajectory_regularizer(z, psi_hat, exists, step_factor=factor)) == pytest.approx(100.0)
+
+
 def test_camera_smoothness_is_first_order():
     pos = torch.stack([torch.tensor([t * 0.1, 0.0, 0.0]) for t in range(5)]).double()
     T = G.make_transform(torch.eye(3, dtype=torch.float64).expand(5, 3, 3), pos)

@@ -612,3 +612,51 @@ def test_occluded_step_context_reaches_the_prepared_prior(tmp_path, tiny_ckpts, 
     assert float(off[gap].abs().max()) < 1e-6  # the predictor read the gap as standing
     assert torch.allclose(on[gap], torch.full_like(on[gap], 0.04), atol=1e-5)
     assert torch.equal(on[p.vis], off[p.vis])
+
+
+def _two_walkers(F=60, gap=(20, 40)):
+    """Two people walking +y side by side (x = 0 and 1.5 m), the camera 6 m behind following; person 0 unseen on
+    frames ``gap`` (person 1 seen alone there). Returns the fitter's inputs with true priors, and the truth."""
+    w = _following_camera_world(F)
+    from glamr.geometry import global_to_ego, invert, project
+
+    trans = torch.cat([w["trans"], w["trans"] + torch.tensor([1.5, 0.0, 0.0])])
+    R = w["R"].expand(2, F, 3, 3).clone()
+    bj = w["bj"].expand(2, F, 24, 3).clone()
+    joints = torch.einsum("pfij,pfkj->pfki", R, bj) + trans[:, :, None]
+    T_w2c = invert(w["T_c2w"])
+    jc = torch.einsum("fij,pfkj->pfki", T_w2c[:, :3, :3], joints) + T_w2c[None, :, None, :3, 3]
+    kp = torch.cat([project(jc, w["K"]), torch.ones(2, F, 24, 1)], -1)
+    vis = torch.ones(2, F, dtype=torch.bool)
+    vis[0, gap[0]:gap[1]] = False
+    x = FitInputs(K=w["K"], exists=torch.ones(2, F, dtype=torch.bool), vis=vis, psi_hat=global_to_ego(trans, R),
+                  body_joints=bj, j0=torch.zeros(2, 3), kp2d=kp, est_c_pelvis=jc[:, :, 0],
+                  est_c_R=T_w2c[None, :, :3, :3] @ R, T_c2w_init=w["T_c2w"])
+    return x, trans
+
+
+def test_a_correction_between_sightings_goes_into_the_unseen_steps():
+    """Person 0's predicted walk is 40% short while nobody sees it; person 1, seen alone meanwhile, is predicted
+    right. The people seen together again afterwards need person 0 moved on: with L_reg's steps cheaper where a
+    person is unseen (``reg_unseen_weight``) the fit takes that from person 0's unseen steps and leaves
+    person 1's seen steps nearer its (true) prediction than the paper's L_reg, which shares it out."""
+    import dataclasses
+
+    x, trans = _two_walkers()
+    psi_hat = x.psi_hat.clone()
+    psi_hat[0, 20:40, :2] *= 0.6  # 0.32 m short by frame 40
+    x = dataclasses.replace(x, psi_hat=psi_hat)
+    base = optim_config(compose("optimize", ["optim=fast"]).optim)
+
+    def run(weight):
+        optim = dataclasses.replace(base, reg_unseen_weight=weight)
+        res = GlobalFitter(x, optim, progress=False).run(optim.stages)
+        d1 = res.psi[1, 20:40, :2] - x.psi_hat[1, 20:40, :2]  # person 1's seen steps off its true prediction
+        return float(d1.norm(dim=-1).sum()), float((res.psi[0, 20:40, :2] - psi_hat[0, 20:40, :2]).norm(dim=-1).sum())
+
+    paper_moved_1, paper_moved_0 = run(1.0)
+    cheap_moved_1, cheap_moved_0 = run(0.05)
+    # measured: person 1's seen steps moved 0.025 m in all (paper) vs 0.005 m; person 0's unseen 0.016 vs 0.078 m
+    assert cheap_moved_0 > 2 * paper_moved_0  # more of the correction in the unseen stretch
+    assert cheap_moved_1 < 0.5 * paper_moved_1  # and less of it bent into the path the camera sees
+

@@ -5,6 +5,7 @@ defaults:
   - _self_
 name: h36m
 camera_init: eq1  # Eq. 1 (the drift and consensus starts are not in the paper)
+reg_unseen_weight: 1.0  # the paper's L_reg: every frame's steps alike
 stages:
   warmup:
     solo_vars: null

@@ -70,6 +70,11 @@ class OptimConfig:
     # (0: the paper's L_reg)
     reg_still_gain: float = 0.0
     reg_still_step: float = 0.01
+    # L_reg's step weights (dx, dy, dphi) on frames where the person is not seen, times this: there the predictor
+    # reads infilled motion and its steps are far less sure than where the camera sees the body, so a correction
+    # that the people seen together need goes into their unseen stretches rather than into the paths the camera
+    # sees (1: the paper's L_reg, every frame alike)
+    reg_unseen_weight: float = 0.05
     # Adam step scale of the trajectory offsets (dx, dy, z, dphi, eta), relative to the stage lr: dx, dy, dphi
     # are summed over time, so their steps are scaled down
     psi_step_scale: List[float] = field(default_factory=lambda: [0.05, 0.05, 1.0, 0.02, 1.0])
@@ -162,6 +167,8 @@ def optim_config(cfg: Any) -> OptimConfig:
             raise ValueError(f"optim.{key}={getattr(o, key)}: a smoothing width in frames must be >= 0 (0: off)")
     if o.observed_root_fade is not None and o.observed_root_fade <= 0:
         raise ValueError(f"optim.observed_root_fade={o.observed_root_fade}: must be > 0 frames, or null (off)")
+    if o.reg_unseen_weight < 0:
+        raise ValueError(f"optim.reg_unseen_weight={o.reg_unseen_weight}: a weight must be >= 0 (1: the paper's L_reg)")
     if o.occluded_step_context < 0:
         raise ValueError(f"optim.occluded_step_context={o.occluded_step_context}: seconds >= 0 (0: off)")
     if o.camera_gaps not in ("interpolate", "copy"):

@@ -122,6 +122,14 @@ class FitState:
         return self.cameras()
 
 
+def _unseen_factor(s: FitState) -> torch.Tensor | None:
+    """L_reg's per-frame step factor: ``optim.reg_unseen_weight`` where the person is not seen (None: 1)."""
+    w = float(s.optim.reg_unseen_weight)
+    if w == 1.0:
+        return None
+    return torch.where(s.inputs.vis, torch.ones((), dtype=s.psi.dtype), torch.full((), w, dtype=s.psi.dtype))
+
+
 def _penetration(s: FitState) -> torch.Tensor | None:
     if s.inputs.num_people < 2:
         return None
@@ -139,7 +147,8 @@ TERMS: dict[str, Callable[[FitState], torch.Tensor | None]] = {
                                         s.inputs.vis, rot_weight=s.optim.traj_rot_weight,
                                         depth_weight=s.optim.traj_depth_weight),
     "reg": lambda s: trajectory_regularizer(s.psi, s.inputs.psi_hat, s.inputs.exists, tuple(s.optim.psi_weights),
-                                            float(s.optim.reg_still_gain), float(s.optim.reg_still_step)),
+                                            float(s.optim.reg_still_gain), float(s.optim.reg_still_step),
+                                            _unseen_factor(s)),
     "cam": lambda s: camera_smoothness(s.T_c2w()),
     "vo": lambda s: (camera_motion_loss(s.T_c2w(), s.inputs.cam_rel, s.inputs.cam_rel_w)
                      if s.inputs.has_camera_motion else None),

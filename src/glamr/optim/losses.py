@@ -94,9 +94,12 @@ def camera_frame_loss(
 
 def trajectory_regularizer(
     psi: torch.Tensor, psi_hat: torch.Tensor, exists: torch.Tensor, weights: tuple[float, ...] = PSI_WEIGHTS_PAPER,
-    still_gain: float = 0.0, still_step: float = 0.01,
+    still_gain: float = 0.0, still_step: float = 0.01, step_factor: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Lreg: ``sum_k w_k (psi - psi_hat)_k^2`` per frame, mean over existing frames. ``psi`` ``(P, F, 10)``.
+
+    ``step_factor (P, F)``: a per-frame factor of the step weights (dx, dy, dphi), e.g. lower where the person
+    is not seen (None: 1 everywhere).
 
     ``still_gain > 0``: a frame's step weights (dx, dy) are multiplied by ``1 + still_gain * exp(-|step_hat| /
     still_step)`` (``|step_hat|`` the predicted step's length, m per frame): the predictor's steps are surest
@@ -110,6 +113,10 @@ def trajectory_regularizer(
     if still_gain > 0:
         gain = 1.0 + still_gain * torch.exp(-psi_hat[..., :2].norm(dim=-1) / still_step)
         e = torch.cat([e[..., :2] * gain[..., None], e[..., 2:]], dim=-1)
+    if step_factor is not None:
+        step = torch.zeros(e.shape[-1], dtype=torch.bool, device=e.device)
+        step[[0, 1, 3]] = True
+        e = torch.where(step, e * step_factor[..., None].to(e.dtype), e)
     return masked_mean(e.sum(-1), exists)
 
 
