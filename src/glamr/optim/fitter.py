@@ -127,7 +127,8 @@ def _unseen_factor(s: FitState) -> torch.Tensor | None:
     w = float(s.optim.reg_unseen_weight)
     if w == 1.0:
         return None
-    return torch.where(s.inputs.vis, torch.ones((), dtype=s.psi.dtype), torch.full((), w, dtype=s.psi.dtype))
+    vis = s.inputs.vis.to(s.psi.device)
+    return torch.full(vis.shape, w, dtype=s.psi.dtype, device=s.psi.device).masked_fill(vis, 1.0)
 
 
 def _penetration(s: FitState) -> torch.Tensor | None:
