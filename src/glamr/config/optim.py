@@ -74,7 +74,7 @@ class OptimConfig:
     # reads infilled motion and its steps are far less sure than where the camera sees the body, so a correction
     # that the people seen together need goes into their unseen stretches rather than into the paths the camera
     # sees (1: the paper's L_reg, every frame alike)
-    reg_unseen_weight: float = 0.05
+    reg_unseen_weight: float = 0.2
     # Adam step scale of the trajectory offsets (dx, dy, z, dphi, eta), relative to the stage lr: dx, dy, dphi
     # are summed over time, so their steps are scaled down
     psi_step_scale: List[float] = field(default_factory=lambda: [0.05, 0.05, 1.0, 0.02, 1.0])
