@@ -88,6 +88,17 @@ class FitInputs:
             cache[key] = chain_windows(self.cam_rel, self.cam_rel_w, key)
         return cache[key]
 
+    def unseen_factor(self, weight: float) -> torch.Tensor | None:
+        """``(P, F)``: ``weight`` on frames where the person is not seen, 1 where it is (None for weight 1),
+        L_reg's per-frame step factor (``optim.reg_unseen_weight``); computed once per weight and kept."""
+        if weight == 1.0:
+            return None
+        cache = self.__dict__.setdefault("_unseen_factor", {})
+        if weight not in cache:
+            cache[weight] = torch.full(self.vis.shape, weight, dtype=self.psi_hat.dtype,
+                                       device=self.vis.device).masked_fill(self.vis, 1.0)
+        return cache[weight]
+
     @property
     def shared_view(self) -> bool:
         """Whether moving a person's trajectory and the cameras together changes the loss: two or more
@@ -122,15 +133,6 @@ class FitState:
         return self.cameras()
 
 
-def _unseen_factor(s: FitState) -> torch.Tensor | None:
-    """L_reg's per-frame step factor: ``optim.reg_unseen_weight`` where the person is not seen (None: 1)."""
-    w = float(s.optim.reg_unseen_weight)
-    if w == 1.0:
-        return None
-    vis = s.inputs.vis.to(s.psi.device)
-    return torch.full(vis.shape, w, dtype=s.psi.dtype, device=s.psi.device).masked_fill(vis, 1.0)
-
-
 def _penetration(s: FitState) -> torch.Tensor | None:
     if s.inputs.num_people < 2:
         return None
@@ -149,7 +151,7 @@ TERMS: dict[str, Callable[[FitState], torch.Tensor | None]] = {
                                         depth_weight=s.optim.traj_depth_weight),
     "reg": lambda s: trajectory_regularizer(s.psi, s.inputs.psi_hat, s.inputs.exists, tuple(s.optim.psi_weights),
                                             float(s.optim.reg_still_gain), float(s.optim.reg_still_step),
-                                            _unseen_factor(s)),
+                                            s.inputs.unseen_factor(float(s.optim.reg_unseen_weight))),
     "cam": lambda s: camera_smoothness(s.T_c2w()),
     "vo": lambda s: (camera_motion_loss(s.T_c2w(), s.inputs.cam_rel, s.inputs.cam_rel_w)
                      if s.inputs.has_camera_motion else None),
