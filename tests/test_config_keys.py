@@ -153,6 +153,7 @@ def test_optim_variants_override_only_what_they_change():
     assert paper.camera_init == "eq1" and default.camera_init == "drift"
     assert paper.stages["common"].iters == 0 and default.stages["common"].vars == ["common"]  # not in the paper
     assert paper.reg_unseen_weight == 1.0 != default.reg_unseen_weight
+    assert paper.unseen_turn_trust == 1.0 != default.unseen_turn_trust  # the predictor's winding
 
 
 @pytest.mark.parametrize("key", ["depth_drift_std", "depth_drift_time", "depth_noise_std", "lateral_noise_std",
@@ -232,7 +233,7 @@ def test_every_experiment_composes_applies_its_keys_and_builds(cfg_factory, path
 
 
 @pytest.mark.parametrize("override", ["model.torso_aug_deg=15.0", "model.arm_aug_deg=60.0", "model.arm_aug_prob=1.0",
-                                      "model.pose_noise_deg=20.0"])
+                                      "model.pose_noise_deg=20.0", "model.fill_aug_prob=1.0"])
 def test_a_trajectory_augmentation_key_changes_the_training_poses(cfg_factory, override):
     from glamr.body import JOINT_INDEX
 

@@ -325,6 +325,7 @@ def test_observed_root_fades_each_side_of_a_gap_between_two_sightings():
 @pytest.mark.parametrize("override,key", [("optim.observed_root_fade=-3", "optim.observed_root_fade"),
                                           ("optim.root_smooth_sigma=-1", "optim.root_smooth_sigma"),
                                           ("optim.occluded_step_context=-1", "optim.occluded_step_context"),
+                                          ("optim.unseen_turn_trust=2", "optim.unseen_turn_trust"),
                                           ("optim.camera_gaps=hold", "optim.camera_gaps"),
                                           ("optim.camera_init=mean", "optim.camera_init"),
                                           ("optim.stages.main.iters=-1", "optim.stages.main.iters"),
@@ -660,3 +661,105 @@ def test_a_correction_between_sightings_goes_into_the_unseen_steps():
     assert cheap_moved_0 > 2 * paper_moved_0  # more of the correction in the unseen stretch
     assert cheap_moved_1 < 0.5 * paper_moved_1  # and less of it bent into the path the camera sees
 
+
+
+def _turning_walker(F=70, gap=(20, 50), turn_deg=40.0):
+    """One person walking 3 cm/frame and turning ``turn_deg`` evenly over the frames ``gap``, seen by a fixed
+    camera except there. Returns (psi of the truth (1, F, 10), exists, vis, T_c2w, c_R)."""
+    from glamr.geometry import global_to_ego, invert, make_transform, rot_z
+
+    rate = torch.zeros(F)
+    rate[gap[0] + 1:gap[1] + 1] = math.radians(turn_deg) / (gap[1] - gap[0])
+    yaw = torch.cumsum(rate, 0)
+    step = torch.stack([-torch.sin(yaw), torch.cos(yaw), torch.zeros(F)], -1) * 0.03
+    trans = torch.cumsum(step, 0) + torch.tensor([0.0, 0.0, 0.9])
+    R = rot_z(yaw)
+    T_c2w = make_transform(torch.tensor([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]), torch.tensor([0.0, -6.0, 1.5]))
+    T_c2w = T_c2w.expand(F, 4, 4).clone()
+    c_R = invert(T_c2w)[None, :, :3, :3] @ R[None]
+    exists = torch.ones(1, F, dtype=torch.bool)
+    vis = exists.clone()
+    vis[0, gap[0]:gap[1]] = False
+    return global_to_ego(trans[None], R[None]), exists, vis, T_c2w, c_R
+
+
+def test_an_unseen_stretch_is_re_wound_by_whole_turns():
+    """unseen_winding: the truth turns +40 degrees while unseen (frames 20-49); a prior that winds the person a
+    whole turn further (+400) there is re-wound to the observed +40 across the stretch, with its path joined to
+    both ends and every frame outside the stretch where it was; a prior 150 degrees off (less than half a turn
+    from the observation) is left exactly as it is, for the fit to correct. Where the truth turns +200, a prior
+    of +230 keeps its winding with trust 0.3 and is taken the short way round (-160) with trust 0."""
+    from glamr.geometry import ego_to_global, heading_angle, wrap_angle
+    from glamr.optim.initialise import unseen_winding
+
+    def prior(truth, extra_deg):
+        psi = truth.clone()
+        psi[0, 21:51, 3] += math.radians(extra_deg) / 30  # turns the extra over the unseen frames
+        return psi
+
+    def net_turn(psi):  # unwrapped heading change from frame 19 (last seen) to 50 (seen again), degrees
+        _, R = ego_to_global(psi)
+        return math.degrees(float(wrap_angle(torch.diff(heading_angle(R[0, 19:51]))).sum()))
+
+    truth, exists, vis, T_c2w, c_R = _turning_walker(turn_deg=40.0)
+    spun = prior(truth, 360.0)
+    assert abs(net_turn(spun) - 400.0) < 0.5
+    out = unseen_winding(spun, exists, vis, T_c2w, c_R, 0.3)
+    assert abs(net_turn(out) - 40.0) < 0.5
+    t0, R0 = ego_to_global(spun)
+    t1, R1 = ego_to_global(out)
+    outside = torch.ones(70, dtype=torch.bool)
+    outside[20:50] = False
+    assert torch.allclose(t1[0, outside], t0[0, outside], atol=1e-4)
+    assert torch.allclose(R1[0, outside], R0[0, outside], atol=1e-4)
+    steps = (t1[0, 1:, :2] - t1[0, :-1, :2]).norm(dim=-1)
+    assert float(steps.max()) < 0.1  # the path is joined at both ends: no jump
+    for trust in (0.0, 0.3, 1.0):
+        off = prior(truth, 150.0)
+        assert torch.equal(unseen_winding(off, exists, vis, T_c2w, c_R, trust), off)
+    assert torch.equal(unseen_winding(spun, exists, vis, T_c2w, c_R, 1.0), spun)
+
+    truth, exists, vis, T_c2w, c_R = _turning_walker(turn_deg=200.0)
+    right = prior(truth, 30.0)
+    assert torch.equal(unseen_winding(right, exists, vis, T_c2w, c_R, 0.3), right)
+    assert abs(net_turn(unseen_winding(right, exists, vis, T_c2w, c_R, 0.0)) - (230.0 - 360.0)) < 0.5
+
+
+@pytest.mark.parametrize("trust", [None, 1.0])
+def test_unseen_turn_trust_reaches_the_prior_stage_5_fits(tmp_path, tiny_ckpts, monkeypatch, trust):
+    """optim.unseen_turn_trust through the composed config: a predictor that turns a person on the spot by a
+    whole turn while nobody sees them (frames 20-49) leaves the fit's prior a whole turn round there with 1,
+    and none with the default; methods that do not optimize keep the predictor's winding."""
+    import glamr.models.traj_pred as tp
+    from glamr.body import build_body_model
+    from glamr.config.optim import method_config
+    from glamr.geometry import ego_to_global, heading_angle, wrap_angle
+    from glamr.optim.initialise import initialise
+    from glamr.optim.pipeline import Networks
+    from glamr.optim.prepare import prepare_scene
+    from glamr.optimize import load_network
+    from glamr.scenes.datasets import load_dataset
+
+    def spins_unseen(model, body_pose, **kw):  # the gap read as a 360-degree turn on the spot
+        psi = torch.zeros(body_pose.shape[0], 10)
+        psi[:, 4], psi[:, 7] = 1.0, 1.0
+        psi[21:51, 3] = 2 * math.pi / 30
+        return {"psi": psi[None]}
+
+    monkeypatch.setattr(tp, "predict_trajectory", spins_unseen)
+    extra = [] if trust is None else [f"optim.unseen_turn_trust={trust}"]
+    cfg = optimize_cfg(tmp_path, tiny_ckpts, ["dataset.num_sequences=1", "dataset.people=[1,1]", *extra])
+    sc = load_dataset(cfg.dataset, cfg.body, None)[0]
+    p = sc.persons[0]
+    p.vis[:] = True
+    p.vis[20:50] = False
+    nets = Networks(build_body_model(cfg.body), load_network(cfg, "infiller_ckpt"), load_network(cfg, "traj_pred_ckpt"))
+    o = optim_config(cfg.optim)
+    assert (o.unseen_turn_trust < 1) == (trust is None)
+    for name, optimizes in (("glamr", True), ("no_opt", False)):
+        method = method_config(cfg.methods[name], name)
+        assert method.optimize == optimizes
+        x = initialise(prepare_scene(sc, [0], nets, method, o, 0, 0), sc, method, o)
+        _, R = ego_to_global(x.psi_hat)
+        turn = math.degrees(float(wrap_angle(torch.diff(heading_angle(R[0, 19:51]))).sum()))
+        assert abs(turn - (0.0 if trust is None and optimizes else 360.0)) < 20.0, (name, turn)

@@ -6,6 +6,7 @@ defaults:
 name: h36m
 camera_init: eq1  # Eq. 1 (the drift and consensus starts are not in the paper)
 reg_unseen_weight: 1.0  # the paper's L_reg: every frame's steps alike
+unseen_turn_trust: 1.0  # the predictor's winding through every unseen stretch
 stages:
   warmup:
     solo_vars: null

@@ -111,6 +111,10 @@ class OptimConfig:
     # mean step over this many seconds of visible frames before and after the gap, blended linearly across it
     # (one side: held); the predictor reads infilled poses, which walk less than the person did. 0: off
     occluded_step_context: float = 0.0
+    # an optimizing method's prior: the net turn of each stretch where a person is not seen, between two
+    # sightings, is the heading change the starting cameras see at its ends plus the whole turns that bring it
+    # nearest to this fraction of the predicted turn there (0: the short way round; 1: the predictor's winding)
+    unseen_turn_trust: float = 0.3
     # frames; the spans of term vo_chain (each the cameras' pose change over that many frames vs the measured
     # steps chained); a span as long as the clip or longer is scored once over the whole clip
     vo_windows: List[int] = field(default_factory=lambda: [4, 16, 64, 256, 1024])
@@ -169,6 +173,8 @@ def optim_config(cfg: Any) -> OptimConfig:
         raise ValueError(f"optim.observed_root_fade={o.observed_root_fade}: must be > 0 frames, or null (off)")
     if o.reg_unseen_weight < 0:
         raise ValueError(f"optim.reg_unseen_weight={o.reg_unseen_weight}: a weight must be >= 0 (1: the paper's L_reg)")
+    if not 0 <= o.unseen_turn_trust <= 1:
+        raise ValueError(f"optim.unseen_turn_trust={o.unseen_turn_trust}: a fraction in [0, 1] (1: the predictor's winding)")
     if o.occluded_step_context < 0:
         raise ValueError(f"optim.occluded_step_context={o.occluded_step_context}: seconds >= 0 (0: off)")
     if o.camera_gaps not in ("interpolate", "copy"):

@@ -38,7 +38,8 @@ from .fitter import FitInputs
 from .losses import chain_prefix
 from .prepare import SceneBatch
 
-__all__ = ["initialise", "static_camera", "observed_psi", "measured_camera_motion", "camera_motion_mode"]
+__all__ = ["initialise", "static_camera", "observed_psi", "unseen_winding", "measured_camera_motion",
+           "camera_motion_mode"]
 
 
 def static_camera(b: SceneBatch) -> torch.Tensor:
@@ -185,6 +186,59 @@ def observed_psi(x: Mapping[str, torch.Tensor], T_c2w: torch.Tensor, sigma: floa
     return out
 
 
+def unseen_winding(psi: torch.Tensor, exists: torch.Tensor, vis: torch.Tensor, T_c2w: torch.Tensor,
+                   c_R: torch.Tensor, trust: float) -> torch.Tensor:
+    """``psi`` ``(P, F, 10)`` with each unseen stretch between two sightings re-wound by whole turns.
+
+    Over a stretch of frames where person k is not seen, between visible frames a and b, the cameras ``T_c2w``
+    (c2w ``(F, 4, 4)``) and the camera-frame root ``c_R`` ``(P, F, 3, 3)`` give the heading change only up to
+    whole turns: ``d + 2 pi m`` with ``d`` in (-pi, pi]. The stretch's turn is taken as the one nearest to
+    ``trust`` times the prior's own net turn there (its unwrapped heading from a to b): the most likely turn
+    when the prior's turn and no turn at all are two guesses with variances in the ratio
+    ``(1 - trust) : trust`` (0: the short way round; 1: the prior's winding, psi unchanged). Where the prior's
+    turn is more than half a turn from that one, the stretch is re-wound by whole turns, spread linearly over
+    its frames (the global steps turned with it, and the end-point mismatch that makes spread linearly over
+    the stretch), so every frame outside the stretch keeps its position and orientation; the fit corrects the
+    rest within half a turn. A predictor that reads a slowly moving infilled body as turning on the spot
+    winds such a person round several times while nobody sees them.
+    """
+    trans, R = ego_to_global(psi)
+    out = psi.clone()
+    obs = heading_angle(T_c2w[None, :, :3, :3] @ c_R)  # (P, F), meaningful on visible frames
+    for k in range(psi.shape[0]):
+        fr = torch.nonzero(exists[k]).squeeze(-1)
+        seen = torch.nonzero(vis[k] & exists[k]).squeeze(-1).tolist()
+        if len(seen) < 2:
+            continue
+        lo, hi = int(fr[0]), int(fr[-1]) + 1
+        head = heading_angle(R[k, lo:hi])
+        head = head[0] + torch.cat([head.new_zeros(1), torch.cumsum(wrap_angle(torch.diff(head)), 0)])
+        tr, Rk = trans[k, lo:hi].clone(), R[k, lo:hi].clone()
+        changed = False
+        for a, b in zip(seen[:-1], seen[1:]):
+            if b - a < 2:
+                continue
+            turn_prior = head[b - lo] - head[a - lo]
+            turn_obs = wrap_angle(obs[k, b] - obs[k, a])
+            turn_obs = turn_obs + 2 * np.pi * torch.round((trust * turn_prior - turn_obs) / (2 * np.pi))
+            turns = torch.round((turn_prior - turn_obs) / (2 * np.pi))
+            if turns == 0:
+                continue
+            idx = torch.arange(a + 1 - lo, b + 1 - lo)
+            w = (idx - (a - lo)).to(psi.dtype) / (b - a)
+            Rz = rot_z(-2 * np.pi * turns * w)
+            steps = tr[idx] - tr[idx - 1]
+            steps = torch.cat([(Rz[:, :2, :2] @ steps[:, :2, None])[..., 0], steps[:, 2:]], -1)
+            path = tr[a - lo] + torch.cumsum(steps, 0)
+            tr[idx] = path - w[:, None] * (path[-1] - tr[b - lo])
+            Rk[idx] = Rz @ Rk[idx]
+            changed = True
+        if changed:
+            ex = fr - lo
+            out[k, fr] = global_to_ego(tr[ex], Rk[ex])
+    return out
+
+
 def measured_camera_motion(scene: SceneRecord) -> tuple[float, float] | None:
     """The scene's measured camera motion integrated over the clip: ``(degrees, metres)``, the largest rotation
     and the largest camera displacement of any frame from the first (unmeasured steps count as no motion);
@@ -260,9 +314,8 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         P_c = pose_matrix(b.c_R, b.c_pelvis)
         C_imp = implied_cameras(P_g, P_c)
         T_c2w = init_cameras(C_imp, b.vis, gaps=optim.camera_gaps if method.optimize else "copy")
-    cam_rel = cam_rel_w = psi_init = None
-    observed = lambda C: observed_psi(dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis,  # noqa: E731
-                                           exists=b.exists, psi=psi), C, optim.observed_smooth_sigma)
+    cam_rel = cam_rel_w = None
+    start = None  # where the trajectories start: None (psi_hat), "prior" (psi) or "observed" (observed_psi)
     seen = b.vis.any(0).nonzero()
     anchor = int(seen[0]) if len(seen) else 0
     if scene.cam_rel is not None and method.camera != "static" and float(np.max(scene.cam_rel_w, initial=0)) > 0:
@@ -270,7 +323,7 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
         cam_rel_w = torch.as_tensor(scene.cam_rel_w, dtype=torch.float32)
         if method.optimize and not static:  # start from the measured motion, anchored where someone is first seen
             T_c2w = chain_cameras(T_c2w, cam_rel, cam_rel_w, anchor)
-            psi_init = observed(T_c2w)
+            start = "observed"
     elif (method.optimize and not static and method.camera != "static" and optim.camera_init != "eq1"
           and bool((b.vis.sum(0) >= 2).any())):  # only people seen together show the camera apart from a drift
         if optim.camera_init == "drift":  # the prior and the start: the predicted paths, corrected
@@ -279,13 +332,20 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
                                   for k in range(b.num_people)])
             C_imp = implied_cameras(P_g, P_c)
             T_c2w = consensus_cameras(C_imp, b.vis, P_g, P_c, init_cameras(C_imp, b.vis, gaps=optim.camera_gaps))
-            psi_init = psi
+            start = "prior"
         else:
             T_c2w = consensus_cameras(C_imp, b.vis, P_g, P_c, T_c2w)
-            psi_init = observed(T_c2w)
+            start = "observed"
     if static and method.camera != "static":
         T_c2w = _level_camera_facing(C_static, T_c2w[anchor]).expand(F, 4, 4).clone()
-        psi_init = observed(T_c2w)
+        start = "observed"
+    if method.optimize and optim.unseen_turn_trust < 1:
+        psi = unseen_winding(psi, b.exists, b.vis, T_c2w, b.c_R, float(optim.unseen_turn_trust))
+    psi_init = None
+    if start is not None:
+        psi_init = psi if start == "prior" else observed_psi(
+            dict(c_R=b.c_R, c_pelvis=b.c_pelvis, j0=b.j0, vis=b.vis, exists=b.exists, psi=psi), T_c2w,
+            optim.observed_smooth_sigma)
     return FitInputs(K=torch.as_tensor(scene.K, dtype=torch.float32), exists=b.exists, vis=b.vis, psi_hat=psi,
                      body_joints=b.body_joints, j0=b.j0, kp2d=b.kp2d, est_c_pelvis=b.c_pelvis, est_c_R=b.c_R,
                      T_c2w_init=T_c2w, cam_rel=cam_rel, cam_rel_w=cam_rel_w, psi_init=psi_init,
