@@ -233,7 +233,7 @@ def test_every_experiment_composes_applies_its_keys_and_builds(cfg_factory, path
 
 
 @pytest.mark.parametrize("override", ["model.torso_aug_deg=15.0", "model.arm_aug_deg=60.0", "model.arm_aug_prob=1.0",
-                                      "model.pose_noise_deg=20.0", "model.fill_aug_prob=1.0"])
+                                      "model.pose_noise_deg=20.0"])
 def test_a_trajectory_augmentation_key_changes_the_training_poses(cfg_factory, override):
     from glamr.body import JOINT_INDEX
 

@@ -191,44 +191,6 @@ def test_pose_noise_augmentation_only_in_training():
     assert float(moved[[1, 2, 4, 5, 7, 8, 10, 11]].max()) < 1e-5 and float(moved[20:].min()) > 1e-3  # legs / wrists, hands
 
 
-def test_fill_gaps_replaces_one_stretch_by_the_slerp_of_its_ends():
-    """``fill_aug_prob``: in a chosen sequence one stretch of at least FILL_MIN_FRAMES frames (never the whole
-    sequence) lies on the per-joint slerp between the frames either side, every other frame as it was; the
-    sequences not chosen are untouched (prob 0: all of them)."""
-    from glamr.geometry import slerp_fill
-    from glamr.models.traj_pred import FILL_MIN_FRAMES, fill_gaps
-
-    torch.manual_seed(0)
-    pose = torch.randn(64, 40, 23, 3) * 0.3
-    out = fill_gaps(pose, 0.5)
-    changed = (out != pose).any(-1).any(-1)  # (B, T) frames that moved
-    chosen = changed.any(1)
-    assert 16 < int(chosen.sum()) < 48
-    for b in torch.nonzero(chosen).squeeze(-1).tolist():
-        idx = torch.nonzero(changed[b]).squeeze(-1)
-        lo, hi = int(idx[0]), int(idx[-1]) + 1
-        keep = torch.ones(40, dtype=torch.bool)
-        keep[lo:hi] = False
-        assert torch.equal(out[b, keep], pose[b, keep])
-        assert torch.allclose(out[b], slerp_fill(pose[b][None], keep[None])[0], atol=1e-6)
-        assert FILL_MIN_FRAMES - 2 <= hi - lo < 40  # an end frame can coincide with its slerp
-    assert torch.equal(fill_gaps(pose, 0.0), pose)
-    m = TrajPredModule(body={"name": "skeleton"}, net=TINY, window=30, pose_noise_deg=0.0, arm_aug_prob=0.0,
-                       fill_aug_prob=1.0)
-    trans, R = _traj()
-    B, T = trans.shape[:2]
-    p = torch.randn(B, T, 23, 3) * 0.2
-    from glamr.geometry import matrix_to_aa
-
-    clean = m.body(p).joints
-    batch = {"body_pose": p, "root_orient": matrix_to_aa(R), "trans": trans, "joints_local": clean,
-             "pad_mask": torch.ones(B, T, dtype=torch.bool)}
-    m.eval()
-    assert torch.equal(m.batch_cond(batch)[0]["joints"], clean)
-    m.train()
-    assert not torch.allclose(m.batch_cond(batch)[0]["joints"], clean)
-
-
 def test_randomize_arms_changes_only_the_arms():
     """``arm_aug_prob``: the chosen sequences' arm swing shrinks about its mean and the posture turns by at
     most ``arm_aug_deg``; legs, spine and head are untouched, as are the sequences not chosen."""

@@ -37,9 +37,5 @@ pose_noise_deg: 5.0
 arm_aug_prob: 0.5
 arm_aug_deg: 30.0
 torso_aug_deg: 0.0
-# training only: in this fraction of the training sequences one stretch of 10 frames to the whole window but
-# one is replaced by the slerp between the frames either side (glamr.models.traj_pred.fill_gaps), the
-# trajectory target kept: stage 5 gives the predictor infilled poses where nobody sees the person
-fill_aug_prob: 0.0
 # columns of a multirun's summary table
 sweep_metrics: [test/pos_err, test/final_pos_err, test/heading_deg_err, test/straight_pos_err]

@@ -103,7 +103,6 @@ class TrajPredConfig:
     arm_aug_prob: float = 0.5  # training only: fraction of sequences whose arms are decoupled (randomize_arms)
     arm_aug_deg: float = 30.0  # ... with a fixed posture change of up to this angle per arm joint
     torso_aug_deg: float = 0.0  # ... and of up to this angle per spine, neck and head joint
-    fill_aug_prob: float = 0.0  # training only: fraction of sequences with one stretch slerp-filled (fill_gaps)
     sweep_metrics: list[str] = field(default_factory=lambda: ["test/pos_err", "test/final_pos_err",
                                                               "test/heading_deg_err", "test/straight_pos_err"])
 

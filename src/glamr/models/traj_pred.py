@@ -262,34 +262,6 @@ def randomize_arms(body_pose: torch.Tensor, prob: float, max_deg: float, torso_d
     return out
 
 
-#: the shortest stretch ``fill_gaps`` fills (frames)
-FILL_MIN_FRAMES = 10
-
-
-def fill_gaps(body_pose: torch.Tensor, prob: float) -> torch.Tensor:
-    """One stretch of frames in a fraction ``prob`` of the sequences of ``body_pose (B, T, J, 3)`` replaced by
-    the per-joint slerp between the frames either side of it (the nearest one held where it reaches an end of
-    the sequence); its length is uniform in [``FILL_MIN_FRAMES``, T - 1] frames, its start uniform.
-
-    In stage 5 the predictor reads infilled poses on the frames nobody sees: smooth, with little of the gait
-    that shows speed and turning, while the person's trajectory went on; trained on such stretches against the
-    true trajectory, it predicts what the context makes likely there instead of reading a held posture as a
-    turn on the spot.
-    """
-    from ..geometry import slerp_fill
-
-    B, T = body_pose.shape[:2]
-    if T < 2 or prob <= 0:
-        return body_pose
-    dev = body_pose.device
-    chosen = torch.rand(B, device=dev) < prob
-    length = torch.randint(min(FILL_MIN_FRAMES, T - 1), T, (B,), device=dev)
-    start = (torch.rand(B, device=dev) * (T - length + 1)).floor().long()
-    t = torch.arange(T, device=dev)[None]
-    gap = chosen[:, None] & (t >= start[:, None]) & (t < (start + length)[:, None])
-    return slerp_fill(body_pose, ~gap)
-
-
 class TrajPredModule(CVAEModule):
     """LightningModule of the trajectory predictor; ``load_from_checkpoint(path)`` needs no arguments."""
 
@@ -297,8 +269,7 @@ class TrajPredModule(CVAEModule):
                  default_window: int = 100, optimizer: dict | None = None, kl_weight: float = 1e-3,
                  num_samples: int = 5, monitor: str = "val/pos_err",
                  sweep_metrics: list[str] | None = None, pose_noise_deg: float = 5.0,
-                 arm_aug_prob: float = 0.5, arm_aug_deg: float = 30.0, torso_aug_deg: float = 0.0,
-                 fill_aug_prob: float = 0.0) -> None:
+                 arm_aug_prob: float = 0.5, arm_aug_deg: float = 30.0, torso_aug_deg: float = 0.0) -> None:
         super().__init__()
         body = _plain(body)
         net = _plain(net) or {}
@@ -321,14 +292,12 @@ class TrajPredModule(CVAEModule):
 
     def augment_pose(self, pose: torch.Tensor) -> torch.Tensor:
         """The training augmentations of ``pose (B, T, 23, 3)`` (``arm_aug_*``, ``torso_aug_deg``,
-        ``pose_noise_deg``, then ``fill_aug_prob``); the input itself when all are off."""
+        ``pose_noise_deg``); the input itself when all are off."""
         h = self.hparams
         if h.arm_aug_prob > 0:
             pose = randomize_arms(pose, float(h.arm_aug_prob), float(h.arm_aug_deg), float(h.torso_aug_deg))
         if h.pose_noise_deg > 0:
             pose = jitter_pose(pose, float(h.pose_noise_deg))
-        if h.fill_aug_prob > 0:
-            pose = fill_gaps(pose, float(h.fill_aug_prob))
         return pose
 
     def batch_cond(self, batch: dict[str, torch.Tensor]) -> tuple[dict, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -337,7 +306,7 @@ class TrajPredModule(CVAEModule):
         joints, pose = batch["joints_local"], batch["body_pose"]
         if self.training:
             h = self.hparams
-            if h.arm_aug_prob > 0 or h.pose_noise_deg > 0 or h.fill_aug_prob > 0:
+            if h.arm_aug_prob > 0 or h.pose_noise_deg > 0:
                 pose = self.augment_pose(pose)
                 b = batch.get("betas")
                 with torch.no_grad():  # root-free joints (B, T, 24, 3) of the augmented pose
