@@ -20,7 +20,11 @@ config that ``optimize.py`` saved beside the results (``config.shard*.yaml``). F
 - the chunk heading error (deg): for every person, every 100-frame chunk of its track in which the true pelvis
   moves more than 1 m, the angle between the chunk's ground-plane displacement and the body's facing (from the
   hips) at the chunk's first two frames, the method's minus the truth's; median over chunks. W-MPJPE100 aligns
-  each chunk on its first two frames, so this angle turns the whole chunk's path.
+  each chunk on its first two frames, so this angle turns the whole chunk's path;
+- the unseen turns: for every stretch of at least 30 frames where a person is not seen, between two sightings,
+  the body's net turn over it (facing unwrapped from the last frame seen before to the first seen after), the
+  method's minus the truth's; the count of stretches off by more than half a turn (the method went round the
+  other way, or round once more) and the median error. A sighting fixes the facing only up to whole turns.
 """
 from __future__ import annotations
 
@@ -118,6 +122,26 @@ def chunk_heading_errors(scene, joints: np.ndarray, min_travel: float = 1.0) -> 
     return errs
 
 
+def unseen_turn_errors(scene, joints: np.ndarray, min_len: int = 30) -> list[float]:
+    """Per stretch of at least ``min_len`` frames where a person is not seen, between two sightings, the
+    method's net facing turn over it minus the truth's (deg; module docstring). ``joints (P, F, 24, 3)``."""
+    V = _visible(scene)
+    errs = []
+    for i, p in enumerate(scene.persons):
+        if p.gt_joints is None:
+            continue
+        f = np.asarray(p.frames)
+        q = joints[i, f]
+        if not np.isfinite(q).all():
+            continue
+        seen = np.nonzero(V[i, f])[0]
+        gt_face, q_face = np.unwrap(_facing(np.asarray(p.gt_joints))), np.unwrap(_facing(q))
+        for a, b in zip(seen[:-1], seen[1:]):
+            if b - a - 1 >= min_len:
+                errs.append(float(np.degrees((q_face[b] - q_face[a]) - (gt_face[b] - gt_face[a]))))
+    return errs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("results_dir", nargs="?", default="outputs/demo/results")
@@ -131,11 +155,12 @@ def main() -> None:
     cfg = OmegaConf.load(saved[0])
     scenes = load_dataset(cfg.dataset, cfg.body, cfg.get("data"))
     print(f"{'method':18s} " + " ".join(f"{c + ' W-MPJPE100':>22s}" for c in CLASSES)
-          + f" {'all':>8s} {'chunk relative motion':>22s} {'chunk heading':>20s}")
+          + f" {'all':>8s} {'chunk relative motion':>22s} {'chunk heading':>20s} {'unseen turns off > 180 deg':>28s}")
     for m in methods:
         per = {c: [] for c in CLASSES}
         rel: list[float] = []
         head: list[float] = []
+        turns: list[float] = []
         for sc in scenes:
             path = Path(a.results_dir) / m / f"{sc.name}.npz"
             if not path.is_file():
@@ -151,6 +176,7 @@ def main() -> None:
                     per[c].append(e[cls == k])
             rel += chunk_relative_errors(sc, r.joints)
             head += chunk_heading_errors(sc, r.joints)
+            turns += unseen_turn_errors(sc, r.joints)
         cells = []
         for c in CLASSES:
             x = np.concatenate(per[c]) if per[c] else np.zeros(0)
@@ -159,7 +185,9 @@ def main() -> None:
         every = f"{np.concatenate(scored).mean():5.0f} mm" if scored else f"{'-':>8s}"
         relc = f"{np.mean(rel):.3f} m ({len(rel)} chunks)" if rel else "-"
         headc = f"{np.median(head):.1f} deg ({len(head)} chunks)" if head else "-"
-        print(f"{m:18s} " + " ".join(cells) + f" {every} {relc:>22s} {headc:>20s}", flush=True)
+        off = np.abs(np.asarray(turns)) > 180.0
+        turnc = f"{int(off.sum())}/{len(turns)} (median {np.median(np.abs(turns)):.0f} deg)" if turns else "-"
+        print(f"{m:18s} " + " ".join(cells) + f" {every} {relc:>22s} {headc:>20s} {turnc:>28s}", flush=True)
 
 
 if __name__ == "__main__":

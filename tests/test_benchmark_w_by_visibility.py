@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from w_by_visibility import chunk_heading_errors, chunk_relative_errors, frame_classes  # noqa: E402
+from w_by_visibility import chunk_heading_errors, chunk_relative_errors, frame_classes, unseen_turn_errors  # noqa: E402
 
 
 def _scene():
@@ -91,3 +91,32 @@ def test_chunk_heading_error_is_zero_for_the_truth_whatever_the_yaw_and_reads_a_
         side[0, :, k, :2] = J[0, :, 0, :2] + turned
     errs = chunk_heading_errors(sc, side)
     assert sorted(round(e, 6) for e in errs) == [0.0, 0.0, 20.0, 20.0, 20.0]
+
+
+def test_unseen_turn_error_counts_whole_turns_a_sighting_cannot_tell():
+    """A walker turning +40 degrees while unseen (frames 100-139): the truth scores 0, a result that turns +400
+    there (the same facing when seen again) scores +360, one turning -320 scores -360; a stretch under 30 frames
+    and the unseen tail after the last sighting are not scored."""
+    F = 200
+    yaw = np.zeros(F)
+    yaw[100:141] = np.linspace(0.0, np.radians(40.0), 41)
+    yaw[141:] = np.radians(40.0)
+
+    def joints(y):
+        j = np.zeros((F, 24, 3))
+        left = np.stack([-np.sin(y + np.pi / 2), np.cos(y + np.pi / 2)], -1) * 0.1  # the left hip, facing y
+        j[:, 1, :2], j[:, 2, :2] = left, -left
+        return j
+
+    vis = np.ones(F, bool)
+    vis[100:140] = False
+    vis[160:170] = False  # too short
+    vis[190:] = False  # the tail
+    p = SimpleNamespace(frames=np.arange(F), vis=vis, gt_joints=joints(yaw))
+    sc = SimpleNamespace(num_frames=F, persons=[p])
+    assert np.allclose(unseen_turn_errors(sc, joints(yaw)[None]), [0.0], atol=1e-6)
+    for extra in (360.0, -360.0):
+        y = yaw.copy()
+        y[100:141] += np.linspace(0.0, np.radians(extra), 41)
+        y[141:] += np.radians(extra)
+        assert np.allclose(unseen_turn_errors(sc, joints(y)[None]), [extra], atol=1e-3)
