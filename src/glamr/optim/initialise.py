@@ -296,6 +296,8 @@ def initialise(b: SceneBatch, scene: SceneRecord, method: MethodConfig, optim: O
     ``mode``: :func:`camera_motion_mode` (computed here when None). A static clip fitted with ``method.camera
     = eq1`` starts from the level camera of :func:`static_camera` turned and placed like the Eq. 1 camera of
     the first frame where someone is seen, and the trajectories start where that camera sees the people.
+    An optimizing method's prior then takes each unseen stretch round the way :func:`unseen_winding` picks from
+    the starting cameras (``optim.unseen_turn_trust``), before the start is built from it.
     """
     F = b.exists.shape[1]
     mode = camera_motion_mode(scene, method, optim) if mode is None else mode
