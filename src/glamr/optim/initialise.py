@@ -211,8 +211,7 @@ def unseen_winding(psi: torch.Tensor, exists: torch.Tensor, vis: torch.Tensor, T
         if len(seen) < 2:
             continue
         lo, hi = int(fr[0]), int(fr[-1]) + 1
-        head = heading_angle(R[k, lo:hi])
-        head = head[0] + torch.cat([head.new_zeros(1), torch.cumsum(wrap_angle(torch.diff(head)), 0)])
+        head = torch.cumsum(psi[k, :, 3], 0)[lo:hi]  # the prior's heading, unwrapped (ego_to_global's phi)
         tr, Rk = trans[k, lo:hi].clone(), R[k, lo:hi].clone()
         changed = False
         for a, b in zip(seen[:-1], seen[1:]):
