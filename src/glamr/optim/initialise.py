@@ -218,9 +218,9 @@ def unseen_winding(psi: torch.Tensor, exists: torch.Tensor, vis: torch.Tensor, T
             if b - a < 2:
                 continue
             turn_prior = head[b - lo] - head[a - lo]
-            turn_obs = wrap_angle(obs[k, b] - obs[k, a])
-            turn_obs = turn_obs + 2 * np.pi * torch.round((trust * turn_prior - turn_obs) / (2 * np.pi))
-            turns = torch.round((turn_prior - turn_obs) / (2 * np.pi))
+            seen_turn = wrap_angle(obs[k, b] - obs[k, a])  # in (-pi, pi]; the stretch's turn, up to whole turns
+            turn = seen_turn + 2 * np.pi * torch.round((trust * turn_prior - seen_turn) / (2 * np.pi))
+            turns = torch.round((turn_prior - turn) / (2 * np.pi))
             if turns == 0:
                 continue
             idx = torch.arange(a + 1 - lo, b + 1 - lo)
